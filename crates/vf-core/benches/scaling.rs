@@ -11,7 +11,8 @@
 //!
 //! Each criterion iteration is one cycle. Besides criterion's estimates the bench
 //! prints its own median and p99 over 5,000 consecutive cycles. Run:
-//! `cargo bench -p vf-core --bench scaling`.
+//! `cargo bench -p vf-core --bench scaling`; `VF_BENCH_ONLY=1000k` (or `10k`, `50k`,
+//! `200k`) runs one size, e.g. under a profiler.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -103,6 +104,10 @@ fn benches(c: &mut Criterion) {
         if quick && n > 200_000 {
             continue;
         }
+        let label = format!("{}k", n / 1000);
+        if std::env::var("VF_BENCH_ONLY").is_ok_and(|only| only != label) {
+            continue;
+        }
         let mut s = resampled(n);
         if let Some(t) = std::env::var("VF_TOL_M").ok().and_then(|v| v.parse().ok()) {
             s.pairs.tolerance_m = t;
@@ -113,7 +118,6 @@ fn benches(c: &mut Criterion) {
         {
             s.pairs.relative_tolerance = t;
         }
-        let label = format!("{}k", n / 1000);
         let mut coh = vf_core::geometry::PairSearchCoherence::default();
         if let Some(k) = std::env::var("VF_CANDIDATES")
             .ok()

@@ -16,8 +16,14 @@
 //!   near-planar patch this bound is the exact plane distance, which is what keeps the
 //!   search cheap when a tool shaft runs parallel to a wall.
 //!
-//! The lower bound of a node is the larger of the two, minus 1 pm (absorbs the f64
-//! rounding of the bound computation so that pruning stays conservative).
+//! The lower bound of a node combines them: the exact minimum over the segment of
+//! the larger of the two gaps, and, for a node whose radius is at most half the
+//! segment's length, the distance to its lens (the part of the ball on the inner side
+//! of the slab face that faces the segment), bounded from below by tangent lines of
+//! that convex distance (`SegQuery::lens_bound`). Minus 1 pm (absorbs the f64
+//! rounding of the bound computation so that pruning stays conservative). The bound
+//! comes with a separating plane of the node (the lens' supporting plane or the slab
+//! face), which the pair search caches to bound the node again at later poses.
 //!
 //! Traversal is depth-first, nearest child first, with the caller's pruning distance
 //! re-read at every pop (it shrinks as better triangles are found). Zero allocation.
@@ -32,6 +38,14 @@ type V = Vector3<f64>;
 pub(crate) const MAX_DEPTH: usize = 64;
 /// Triangles per leaf (at most).
 pub(crate) const LEAF_SIZE: usize = 4;
+/// The lens bound is tried only for nodes whose radius is at most half the segment's
+/// length (this is `(1/4)^2`, compared with `radius^2 / |d|^2`). Why: a larger node
+/// under a segment almost always holds triangles near the minimum, where no bound can
+/// exclude it, and the evaluations were wasted (TRIDENT, coarse cavities: up to 25 %
+/// slower without this limit, the same speed on the dense meshes).
+const LENS_RADIUS_SQ: f64 = 0.0625;
+/// Cutting-plane steps of the lens bound ([`SegQuery`]'s `lens_bound`).
+const LENS_STEPS: usize = 6;
 /// Safety margin subtracted from every lower bound (m).
 pub(crate) const BOUND_EPS: f64 = 1e-12;
 
@@ -100,7 +114,15 @@ impl SegQuery {
     /// with `I` the part of the segment inside the ball of radius `radius + p` (a
     /// point outside it is farther than `p` whatever the slab says).
     #[inline]
-    fn lower_bound(&self, n: &Node, p: f64) -> f64 {
+    fn lower_bound(&self, n: &Node, p: f64, floor: f64) -> f64 {
+        self.bound(n, p, floor, floor).0
+    }
+
+    /// [`Self::lower_bound`] with a separating plane `(m, h)` of the node (`m · y <= h`
+    /// on its triangles, `|m| <= 1`): the lens' supporting plane when the lens bound
+    /// was computed, else the slab face that faces the segment.
+    #[inline]
+    fn bound(&self, n: &Node, p: f64, floor: f64, lens_below: f64) -> (f64, V, f64) {
         let c = V::new(n.center[0] as f64, n.center[1] as f64, n.center[2] as f64);
         let r = n.radius as f64;
         let ac = self.a - c;
@@ -109,7 +131,7 @@ impl SegQuery {
         let f_at = |t: f64| (ac + self.d * t).norm() - r;
         let f_min = f_at(tf);
         if f_min > p {
-            return f_min - BOUND_EPS;
+            return (f_min - BOUND_EPS, V::zeros(), f64::INFINITY);
         }
         let nn = V::new(n.normal[0] as f64, n.normal[1] as f64, n.normal[2] as f64);
         let (lo, hi) = (n.slab_lo as f64, n.slab_hi as f64);
@@ -124,20 +146,44 @@ impl SegQuery {
         } else {
             None
         };
+        // The face of the slab that faces the segment (the larger end gap).
+        let (u_face, h_face) = if nn.norm_squared() == 0.0 {
+            (V::zeros(), f64::INFINITY)
+        } else if pa.min(pb) - hi >= lo - pa.max(pb) {
+            (nn, hi)
+        } else {
+            (-nn, -lo)
+        };
+        let lens = |old: f64| -> (f64, V, f64) {
+            // The lens lies in the ball, so the segment comes within f_min + 2 r of it:
+            // when that is not above `floor` the lens cannot change a decision.
+            if old > lens_below
+                || nn.norm_squared() == 0.0
+                || f_min + 2.0 * r <= floor
+                || r * r > LENS_RADIUS_SQ * self.dd
+            {
+                return (old - BOUND_EPS, u_face, h_face);
+            }
+            match self.lens_bound(&c, r, &u_face, h_face, tf, p, floor) {
+                Some((k, m, h)) if k > old => (k - BOUND_EPS, m, h),
+                Some((_, m, h)) => (old - BOUND_EPS, m, h),
+                None => (old - BOUND_EPS, u_face, h_face),
+            }
+        };
         if let Some((u0, u1)) = side {
             let g_at = |t: f64| u0 + u1 * t;
             let g_tf = g_at(tf);
             if g_tf <= f_min {
-                return f_min - BOUND_EPS;
+                return lens(f_min);
             }
             if u1 == 0.0 {
-                return g_tf - BOUND_EPS;
+                return lens(g_tf);
             }
             // g decreases toward tg; on [tf, tg] f does not decrease.
             let tg = if u1 > 0.0 { 0.0 } else { 1.0 };
             let (f_tg, g_tg) = (f_at(tg), g_at(tg));
             if g_tg >= f_tg {
-                return g_tg - BOUND_EPS;
+                return lens(g_tg);
             }
             // Crossing |x(t) - c| = r + g(t): A t^2 + B t + C = 0.
             let k0 = r + u0;
@@ -162,7 +208,7 @@ impl SegQuery {
             } else if qb != 0.0 {
                 try_root(-qc / qb);
             }
-            return best - BOUND_EPS;
+            return lens(best);
         }
         // I = {t in [0, 1] : |a + t d - c| <= r + p}; non-empty (contains the nearest
         // parameter above). Widened by 1e-9 on each side against root rounding.
@@ -179,7 +225,163 @@ impl SegQuery {
         };
         let (p0, p1) = (pa + pd * t0, pa + pd * t1);
         let slab = (lo - p0.max(p1)).max(p0.min(p1) - hi);
-        f_min.max(slab) - BOUND_EPS
+        lens(f_min.max(slab))
+    }
+
+    /// A lower bound on the distance from this segment to the lens
+    /// `K = ball(c, r) ∩ {y : n · y <= h}` (`0 < |n| <= 1`), which holds the node's
+    /// triangles, with a supporting plane `(m, h_m)` of `K` (`m · y <= h_m` on `K`,
+    /// `m` unit) facing the segment's nearest evaluated point; `None` when the lens is
+    /// degenerate (rounding), when the ball lies inside the half-space (the sphere
+    /// bound is then the lens bound), or when the segment comes within `floor` of `K`
+    /// (the bound cannot exceed `floor`, and the caller keeps its other bounds).
+    ///
+    /// Why: the sphere and slab bounds each see half of the node's shape, and for a
+    /// shaft tilted over a small curved patch their combination is loose by up to the
+    /// sphere radius times the tilt (30 to 100 µm for 0.2 mm nodes under the 5 mm
+    /// sub-segments of the phantom's resampled tube walls); that looseness filled the
+    /// candidate lists with nodes and leaves that could not hold the minimum.
+    ///
+    /// The distance `k(s) = dist(a + s d, K)` is convex in `s` (distance to a convex
+    /// set) and differentiable wherever it is positive, with slope
+    /// `d · (x - P(x)) / k` (`P`: the projection onto `K`, in closed form: the ball's
+    /// projection when it lies in the half-space, else the plane's projection when it
+    /// lies in the ball, else the nearest point of the circle where the plane cuts the
+    /// sphere). Every tangent line of a convex function lies below it, so the largest
+    /// of the tangent lines at the evaluated parameters is a lower bound over the
+    /// whole segment; its minimum over `[0, 1]` is the value returned (cutting planes
+    /// in 1D: the tangent at `t0` (the parameter nearest to the centre) and at the end
+    /// its slope points to, then at the crossing of the two innermost tangents, at most
+    /// [`LENS_STEPS`] times, stopping early when the bound exceeds `p` or is within
+    /// 0.1 µm of the smallest evaluated distance).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn lens_bound(
+        &self,
+        c: &V,
+        r: f64,
+        n: &V,
+        h: f64,
+        t0: f64,
+        p: f64,
+        floor: f64,
+    ) -> Option<(f64, V, f64)> {
+        let len = n.norm();
+        if len == 0.0 || !len.is_finite() {
+            return None;
+        }
+        let u = n / len;
+        let h = h / len;
+        // Plane offset from the centre along u; the plane must cut the ball.
+        let off = h - u.dot(c);
+        if off <= -r || off >= r {
+            return None;
+        }
+        let cp = c + u * off;
+        let rd = (r * r - off * off).sqrt();
+        // (distance, slope, x - P(x)) at parameter s; None on a rounding-degenerate
+        // point; distance 0 inside K.
+        let eval = |s: f64| -> Option<(f64, f64, V, V)> {
+            let x = self.a + self.d * s;
+            let xc = x - c;
+            let lc = xc.norm();
+            let g = u.dot(&x) - h;
+            let proj = if lc > r && u.dot(&xc) * r <= off * lc {
+                c + xc * (r / lc) // the ball's projection lies in the half-space
+            } else if lc <= r && g <= 0.0 {
+                return Some((0.0, 0.0, V::zeros(), x)); // inside K
+            } else {
+                let w = (x - cp) - u * g;
+                let lat = w.norm();
+                if g > 0.0 && lat <= rd {
+                    x - u * g // the plane's projection lies in the ball
+                } else if lat > 0.0 {
+                    cp + w * (rd / lat) // on the circle
+                } else {
+                    return None;
+                }
+            };
+            let v = x - proj;
+            let k = v.norm();
+            if k == 0.0 {
+                return Some((0.0, 0.0, V::zeros(), x));
+            }
+            Some((k, self.d.dot(&v) / k, v / k, proj))
+        };
+        let plane = |m: V, q: V| (m, m.dot(&q));
+        let (k, sk, m, q) = eval(t0)?;
+        if k <= floor {
+            return None;
+        }
+        let mut best = (k, m, q);
+        // The other bracket end: toward decreasing k.
+        let (mut tl, mut kl, mut sl, mut tr, mut kr, mut sr);
+        if sk >= 0.0 {
+            if t0 == 0.0 {
+                let (m, h) = plane(m, q);
+                return Some((k, m, h)); // non-decreasing from the start
+            }
+            (tr, kr, sr) = (t0, k, sk);
+            let (k0, s0, m0, q0) = eval(0.0)?;
+            if k0 <= floor {
+                return None;
+            }
+            if k0 < best.0 {
+                best = (k0, m0, q0);
+            }
+            if s0 >= 0.0 {
+                let (m, h) = plane(m0, q0);
+                return Some((k0, m, h));
+            }
+            (tl, kl, sl) = (0.0, k0, s0);
+        } else {
+            if t0 == 1.0 {
+                let (m, h) = plane(m, q);
+                return Some((k, m, h));
+            }
+            (tl, kl, sl) = (t0, k, sk);
+            let (k1, s1, m1, q1) = eval(1.0)?;
+            if k1 <= floor {
+                return None;
+            }
+            if k1 < best.0 {
+                best = (k1, m1, q1);
+            }
+            if s1 <= 0.0 {
+                let (m, h) = plane(m1, q1);
+                return Some((k1, m, h));
+            }
+            (tr, kr, sr) = (1.0, k1, s1);
+        }
+        let mut lower;
+        let mut steps = 0;
+        loop {
+            // Crossing of the two tangents: kl + sl (t - tl) = kr + sr (t - tr).
+            let t = ((kr - kl + sl * tl - sr * tr) / (sl - sr)).clamp(tl, tr);
+            lower = (kl + sl * (t - tl)).max(kr + sr * (t - tr)).max(0.0);
+            if lower > p || best.0 - lower < 1e-7 || steps == LENS_STEPS {
+                break;
+            }
+            steps += 1;
+            let (k, sk, m, q) = eval(t)?;
+            if k < best.0 {
+                best = (k, m, q);
+            }
+            if best.0 <= floor {
+                return None;
+            }
+            if sk == 0.0 {
+                lower = k;
+                break;
+            }
+            if sk < 0.0 {
+                (tl, kl, sl) = (t, k, sk);
+            } else {
+                (tr, kr, sr) = (t, k, sk);
+            }
+        }
+        let (m, h) = plane(best.1, best.2);
+        Some((lower, m, h))
     }
 }
 
@@ -187,6 +389,13 @@ impl SegQuery {
 pub(crate) trait Visitor {
     /// Current pruning distance (m): nodes whose lower bound exceeds it are skipped.
     fn prune(&self) -> f64;
+    /// The smallest distance (m, `<= prune()`) the caller will compare a node bound
+    /// with: a bound that cannot exceed it need not be computed more tightly. By
+    /// default `prune()`.
+    #[inline]
+    fn floor(&self) -> f64 {
+        self.prune()
+    }
     /// A reached INNER node `node` with lower bound `lb` (m, `lb <= prune()`): return
     /// `true` to take it over instead of descending it (the visitor then answers for
     /// its triangles, e.g. by keeping it in a candidate list). By default `false`.
@@ -396,7 +605,7 @@ impl Bvh {
         let mut sp = 0usize;
         let mut node = 0usize;
         stats.nodes += 1;
-        let mut lb = q.lower_bound(&self.nodes[0], v.prune());
+        let mut lb = q.lower_bound(&self.nodes[0], v.prune(), v.floor());
         if lb > v.prune() {
             return;
         }
@@ -408,8 +617,9 @@ impl Bvh {
             } else if !v.defer(node as u32, lb) {
                 let c0 = n.first as usize;
                 let prune = v.prune();
-                let l0 = q.lower_bound(&self.nodes[c0], prune);
-                let l1 = q.lower_bound(&self.nodes[c0 + 1], prune);
+                let floor = v.floor();
+                let l0 = q.lower_bound(&self.nodes[c0], prune, floor);
+                let l1 = q.lower_bound(&self.nodes[c0 + 1], prune, floor);
                 stats.nodes += 2;
                 let (near, ln, far, lf) = if l0 <= l1 {
                     (c0, l0, c0 + 1, l1)
@@ -443,11 +653,36 @@ impl Bvh {
     }
 
     /// Lower bound (m) of node `node` for the segment, valid for pruning at `p` and
-    /// below (see [`SegQuery`]'s bound); `min(bound, p)` is a lower bound on the
-    /// distance of every triangle of the node.
+    /// below (see [`SegQuery`]'s bound; `min(bound, p)` is a lower bound on the
+    /// distance of every triangle of the node), computed tightly only above `floor`,
+    /// with a separating plane `(m, h)` of the node (`m · y <= h` for every point `y`
+    /// of its triangles, `|m| <= 1`; `(0, +inf)` when unknown), which bounds the
+    /// distance at every later pose: `m · x - h` for a point `x`.
     #[inline]
-    pub fn node_bound(&self, q: &SegQuery, node: u32, p: f64) -> f64 {
-        q.lower_bound(&self.nodes[node as usize], p)
+    pub fn node_bound(&self, q: &SegQuery, node: u32, p: f64, floor: f64) -> (f64, V, f64) {
+        q.bound(&self.nodes[node as usize], p, floor, p)
+    }
+
+    /// A separating plane of node `node` for the segment: `(n, h)` with `n · y <= h`
+    /// for every vertex `y` of the node's triangles and `|n| <= 1`, so every point `x`
+    /// is at least `n · x - h` from them (a bound that holds at every pose). It is
+    /// the face of the node's slab that faces the segment (the side giving the larger
+    /// bound at the segment's ends); a node without a slab gives `(0, +inf)`.
+    #[inline]
+    pub fn node_plane(&self, q: &SegQuery, node: u32) -> (V, f64) {
+        let n = &self.nodes[node as usize];
+        let nn = V::new(n.normal[0] as f64, n.normal[1] as f64, n.normal[2] as f64);
+        if nn.norm_squared() == 0.0 {
+            return (V::zeros(), f64::INFINITY);
+        }
+        let pa = nn.dot(&q.a);
+        let pb = pa + nn.dot(&q.d);
+        let (lo, hi) = (n.slab_lo as f64, n.slab_hi as f64);
+        if pa.min(pb) - hi >= lo - pa.max(pb) {
+            (nn, hi)
+        } else {
+            (-nn, -lo)
+        }
     }
 
     /// `(first, count)` of node `node`: a leaf's triangles `first..first + count`
@@ -507,10 +742,185 @@ mod tests {
                 .map(|t| segment_triangle(&q.a, &q.d, q.dd, t).d2.sqrt())
                 .fold(f64::INFINITY, f64::min);
             let p = d * p_frac;
-            let lb = q.lower_bound(&node, p);
+            let lb = q.lower_bound(&node, p, 0.0);
             prop_assert!(lb.min(p) <= d + 1e-12, "bound {lb} > distance {d} (p = {p})");
-            let lb_inf = q.lower_bound(&node, f64::INFINITY);
+            let lb_inf = q.lower_bound(&node, f64::INFINITY, 0.0);
             prop_assert!(lb_inf <= d + 1e-12, "bound {lb_inf} > distance {d} (p = inf)");
         }
+    }
+
+    /// The projection of `x` onto `ball(c, r) ∩ {y : u · y <= h}` (`u` unit) by
+    /// Dykstra's alternating projections: an oracle independent of the closed form
+    /// of `lens_bound` (converges to the projection onto the intersection).
+    fn lens_projection(x: V, c: V, r: f64, u: V, h: f64) -> V {
+        let proj_ball = |y: V| {
+            let v = y - c;
+            let l = v.norm();
+            if l > r { c + v * (r / l) } else { y }
+        };
+        let proj_half = |y: V| {
+            let g = u.dot(&y) - h;
+            if g > 0.0 { y - u * g } else { y }
+        };
+        let (mut y, mut p, mut q) = (x, V::zeros(), V::zeros());
+        for _ in 0..2000 {
+            let z = proj_ball(y + p);
+            p = y + p - z;
+            let y_new = proj_half(z + q);
+            q = z + q - y_new;
+            if (y_new - y).norm() < 1e-16 {
+                y = y_new;
+                break;
+            }
+            y = y_new;
+        }
+        y
+    }
+
+    /// The node's ball and the slab face toward the segment, as `bound` takes them.
+    fn lens_of(node: &Node, q: &SegQuery) -> (V, f64, V, f64) {
+        let c = V::new(
+            node.center[0] as f64,
+            node.center[1] as f64,
+            node.center[2] as f64,
+        );
+        let nn = V::new(
+            node.normal[0] as f64,
+            node.normal[1] as f64,
+            node.normal[2] as f64,
+        );
+        let (lo, hi) = (node.slab_lo as f64, node.slab_hi as f64);
+        let pa = nn.dot(&q.a);
+        let pb = pa + nn.dot(&q.d);
+        let (n, h) = if pa.min(pb) - hi >= lo - pa.max(pb) {
+            (nn, hi)
+        } else {
+            (-nn, -lo)
+        };
+        (c, node.radius as f64, n, h)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(1000))]
+        /// The lens bound against the oracle: never above the segment's distance to
+        /// the lens (Dykstra projections, minimised over the segment by sampling and
+        /// ternary search on the convex distance), hence never above the distance to
+        /// the node's triangles; within 0.1 µm of it unless it stopped early above `p`
+        /// or at its step limit (then still within 5 µm); and its supporting plane
+        /// holds every vertex of the node.
+        #[test]
+        fn lens_bound_against_dykstra(
+            c in proptest::collection::vec(-1.0f64..1.0, 10),
+            n in 1usize..9,
+            lift in 0.0f64..1.0,
+        ) {
+            let tris = patch(&c, n);
+            prop_assume!(!tris.is_empty());
+            let range: Vec<u32> = (0..tris.len() as u32).collect();
+            let node = Bvh::bounds(&tris, &range);
+            // Segments from grazing to steep, 0.05 to 3 mm above the patch's plane.
+            let a = V::new(c[4] * 4e-3, c[5] * 4e-3, (0.05 + 3.0 * lift * lift) * 1e-3 + 2e-3 * (c[0] + c[1]).abs());
+            let b = a + V::new(c[7], c[8], c[9] * 0.3) * 1e-2;
+            let q = SegQuery::new(a, b);
+            let (cen, r, nf, hf) = lens_of(&node, &q);
+            let u = nf / nf.norm();
+            let hu = hf / nf.norm();
+            let k_at = |s: f64| {
+                let x = q.a + q.d * s;
+                (x - lens_projection(x, cen, r, u, hu)).norm()
+            };
+            let samples = 200;
+            let mut best = (f64::INFINITY, 0.0);
+            for i in 0..=samples {
+                let s = i as f64 / samples as f64;
+                let k = k_at(s);
+                if k < best.0 { best = (k, s); }
+            }
+            let (mut lo, mut hi) = ((best.1 - 1.0 / samples as f64).max(0.0), (best.1 + 1.0 / samples as f64).min(1.0));
+            for _ in 0..60 {
+                let (m1, m2) = (lo + (hi - lo) / 3.0, hi - (hi - lo) / 3.0);
+                if k_at(m1) < k_at(m2) { hi = m2; } else { lo = m1; }
+            }
+            let k_min = best.0.min(k_at(0.5 * (lo + hi)));
+            let ac = q.a - cen;
+            let tf = (-ac.dot(&q.d) * q.inv_dd).clamp(0.0, 1.0);
+            let d = tris
+                .iter()
+                .map(|t| segment_triangle(&q.a, &q.d, q.dd, t).d2.sqrt())
+                .fold(f64::INFINITY, f64::min);
+            if let Some((lb, m, h)) = q.lens_bound(&cen, r, &nf, hf, tf, f64::INFINITY, 0.0) {
+                prop_assert!(lb <= k_min + 1e-12, "lens bound {lb} above the lens distance {k_min}");
+                prop_assert!(lb <= d + 1e-12, "lens bound {lb} above the triangle distance {d}");
+                prop_assert!(lb >= k_min - 1e-6, "lens bound {lb} far below the lens distance {k_min}");
+                prop_assert!((m.norm() - 1.0).abs() < 1e-9, "plane normal not unit: {}", m.norm());
+                for t in &tris {
+                    for v in t.vertices() {
+                        prop_assert!(m.dot(&v) <= h + 1e-12, "vertex beyond the plane by {}", m.dot(&v) - h);
+                    }
+                }
+            }
+            // The full node bound with the lens, for any `p` and `floor`.
+            for (p, floor) in [(f64::INFINITY, 0.0), (d, 0.5 * d), (0.5 * d, 0.25 * d), (2.0 * d, d)] {
+                let (lb, m, h) = q.bound(&node, p, floor, p);
+                prop_assert!(lb.min(p) <= d + 1e-12, "bound {lb} > distance {d} (p = {p})");
+                if h.is_finite() {
+                    for t in &tris {
+                        for v in t.vertices() {
+                            prop_assert!(m.dot(&v) <= h + 1e-12);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// How much tighter the lens is than the sphere-and-slab bound on the case it was
+    /// made for: a flat 0.4 mm square patch under a 5 mm sub-segment tilted by 0.1 rad,
+    /// about 4 mm above it, the patch under the segment's higher part.
+    #[test]
+    fn lens_is_tight_under_a_tilted_shaft() {
+        let s = 0.1e-3;
+        let mut tris = Vec::new();
+        for i in 0..4 {
+            for j in 0..4 {
+                let p = |dx: f64, dy: f64| V::new((i as f64 + dx) * s, (j as f64 + dy) * s, 0.0);
+                tris.extend(TriData::new(p(0.0, 0.0), p(1.0, 0.0), p(0.0, 1.0)));
+                tris.extend(TriData::new(p(1.0, 0.0), p(1.0, 1.0), p(0.0, 1.0)));
+            }
+        }
+        let range: Vec<u32> = (0..tris.len() as u32).collect();
+        let node = Bvh::bounds(&tris, &range);
+        let dir = V::new(0.1f64.cos(), 0.0, -0.1f64.sin()) * 5e-3;
+        let a = V::new(-1.0e-3, 0.2e-3, 4e-3);
+        let q = SegQuery::new(a, a + dir);
+        let d = tris
+            .iter()
+            .map(|t| segment_triangle(&q.a, &q.d, q.dd, t).d2.sqrt())
+            .fold(f64::INFINITY, f64::min);
+        let with = q.bound(&node, f64::INFINITY, 0.0, f64::INFINITY).0;
+        let without = q.bound(&node, f64::INFINITY, 0.0, f64::NEG_INFINITY).0;
+        assert!(with <= d + 1e-12 && without <= d + 1e-12);
+        // The lens is (nearly) the disk circumscribing the square, radius 0.283 mm
+        // against the square's 0.2 mm half-width, so under the tilt it comes closer
+        // than the square by several µm; the bound must match the lens distance itself.
+        let (cen, r, nf, hf) = lens_of(&node, &q);
+        let (u, hu) = (nf / nf.norm(), hf / nf.norm());
+        let k_min = (0..=20_000)
+            .map(|i| {
+                let x = q.a + q.d * (i as f64 / 20_000.0);
+                (x - lens_projection(x, cen, r, u, hu)).norm()
+            })
+            .fold(f64::INFINITY, f64::min);
+        println!(
+            "distance {d}, lens distance {k_min}, lens bound {with}, sphere and slab {without}"
+        );
+        assert!(
+            with <= k_min + 1e-12 && k_min - with < 1e-7,
+            "lens bound {with} vs lens distance {k_min}"
+        );
+        assert!(
+            d - without > 5.0 * (d - with),
+            "sphere-and-slab bound {without} was expected to be much looser"
+        );
     }
 }

@@ -57,7 +57,7 @@
 //! The certificate is unchanged (every unlisted triangle is at least `d_cut` away;
 //! listed entries carry a lower bound each). A cached evaluation treats a node entry
 //! whose stamp bound can beat `min(best, r) - tol` by first computing its fresh BVH
-//! bound (sphere and ball-restricted slab, see `bvh.rs`; stored as `min(bound, p)`
+//! bound (sphere, slab and lens, see `bvh.rs`; stored as `min(bound, p)`
 //! with `p = min(best, r) - tol + rho`, the level it is valid up to) and, if that is
 //! still not enough, replacing it by its two children in place (appended entries
 //! are visited by the same sweep). A list that overflows while splitting makes the
@@ -65,6 +65,16 @@
 //! triangles proportional to the mesh density (hundreds at 1M triangles), and the
 //! rebuild that evaluated all of them was what made the search cost grow with the
 //! mesh size; the lazy entries split only the nodes the tool actually approaches.
+//!
+//!
+//! A node entry also carries a separating plane, like a leaf: the supporting plane of
+//! the node's lens (the part of its bounding ball on the inner side of its slab, see
+//! `bvh.rs`) at the segment's nearest point, or the slab face. A node entry whose
+//! stamp bound has expired is first checked against it (two dot products), then by a
+//! fresh bound, and split only when both fail. Why: the lens bound is tight for small
+//! nodes under a tilted shaft, so the rebuilds keep them whole, and without a plane
+//! every such node near the minimum would be re-bounded every cycle (the stamp bound
+//! loosens by the whole motion).
 //!
 //! For a slot with nothing within `r`, entries are compared with `r - tol` (not with
 //! an infinite best): an entry that cannot come within `r - tol` cannot be reported.
@@ -373,11 +383,13 @@ struct Cand {
     first: u32,
     /// Leaf: number of triangles (> 0). Node entry: 0.
     count: u32,
-    /// A separating plane of the leaf: every point `y` of its triangles has
-    /// `sep_n · y <= sep_h` (`sep_n` unit, or zero with `sep_h = +inf` when unknown),
-    /// so any point `x` is at least `sep_n · x - sep_h` from the leaf. `sep_n` is the
-    /// direction of the leaf's closest pair when it was last evaluated exactly; the
-    /// bound does not loosen with motion parallel to the surface (see the module docs).
+    /// A separating plane of the entry: every point `y` of its triangles has
+    /// `sep_n · y <= sep_h` (`|sep_n| <= 1`, or zero with `sep_h = +inf` when
+    /// unknown), so any point `x` is at least `sep_n · x - sep_h` from the entry. For
+    /// a leaf evaluated exactly, `sep_n` is the direction of its closest pair; for a
+    /// node (or a leaf not yet evaluated) the supporting plane of its lens or its slab
+    /// face (`Bvh::node_bound`). The bound does not loosen with motion parallel to
+    /// the surface (see the module docs).
     sep_n: V,
     /// See `sep_n`.
     sep_h: f64,
@@ -630,6 +642,7 @@ impl Tol {
 /// Bounded k-nearest collector of LEAVES used by the rebuilds: every triangle of a
 /// reached leaf is evaluated exactly, the leaf's key is its smallest distance.
 struct LeafVisitor<'a> {
+    bvh: &'a Bvh,
     tris: &'a [TriData],
     q: SegQuery,
     r: f64,
@@ -680,6 +693,12 @@ impl Visitor for LeafVisitor<'_> {
         }
     }
 
+    /// Below `thr(best)` a node is descended whatever its exact bound.
+    #[inline]
+    fn floor(&self) -> f64 {
+        self.tol.thr(self.best_d).min(self.prune())
+    }
+
     fn triangle(&mut self, _k: u32) {
         // Unused: `leaf` handles whole leaves.
     }
@@ -696,13 +715,14 @@ impl Visitor for LeafVisitor<'_> {
         if lb <= self.tol.thr(self.best_d) {
             return false;
         }
+        let (sep_n, sep_h) = self.bvh.node_plane(&self.q, node);
         self.insert(Cand {
             d: lb,
             stamp: 0.0,
             first: node,
             count: 0,
-            sep_n: V::zeros(),
-            sep_h: f64::INFINITY,
+            sep_n,
+            sep_h,
         });
         true
     }
@@ -752,18 +772,21 @@ impl Visitor for LeafVisitor<'_> {
 }
 
 /// The candidate for BVH node `node` (a leaf entry or a node entry) with its bound at
-/// the segment `q` (valid up to `p`, hence `min(bound, p)`), stamped `path`. A leaf
-/// entry gets the bound and no separating plane; its triangles are evaluated when
-/// the bound requires it.
-fn node_entry(bvh: &Bvh, q: &SegQuery, node: u32, p: f64, path: f64) -> Cand {
+/// the segment `q` (valid up to `p`, hence `min(bound, p)`; computed tightly above
+/// `floor`), stamped `path`, with the node's separating plane from the bound (the
+/// lens' supporting plane or the slab face, see [`Bvh::node_bound`]). A leaf entry's
+/// triangles are evaluated when the bound requires it, and its plane is then
+/// replaced by the one along its closest pair.
+fn node_entry(bvh: &Bvh, q: &SegQuery, node: u32, p: f64, floor: f64, path: f64) -> Cand {
     let (first, count) = bvh.node_span(node);
+    let (d, sep_n, sep_h) = bvh.node_bound(q, node, p, floor);
     Cand {
-        d: bvh.node_bound(q, node, p).min(p),
+        d: d.min(p),
         stamp: path,
         first: if count > 0 { first } else { node },
         count,
-        sep_n: V::zeros(),
-        sep_h: f64::INFINITY,
+        sep_n,
+        sep_h,
     }
 }
 
@@ -888,13 +911,23 @@ pub fn find_pairs(
                             break;
                         }
                         if c.count == 0 {
-                            // A fresh BVH bound, valid up to `p`; split when it
-                            // cannot exclude the node.
+                            // The entry's separating plane first (it holds at every
+                            // pose), then a fresh BVH bound, valid up to `p`, with a
+                            // fresh plane; split when neither can exclude the node.
+                            let sep = separating_bound(&c, &q.a, &q.d);
+                            if sep - BOUND_EPS > thr {
+                                list[i].d = sep;
+                                list[i].stamp = path;
+                                break;
+                            }
                             let p = thr + rho;
-                            let fresh = mesh.bvh.node_bound(&q, c.first, p).min(p);
+                            let (fresh, m, h) = mesh.bvh.node_bound(&q, c.first, p, thr);
+                            let fresh = fresh.min(p);
                             if fresh > thr {
                                 list[i].d = fresh;
                                 list[i].stamp = path;
+                                list[i].sep_n = m;
+                                list[i].sep_h = h;
                                 break;
                             }
                             if len == list.len() {
@@ -903,8 +936,8 @@ pub fn find_pairs(
                             }
                             ws.stats.expansions += 1;
                             let (c0, _) = mesh.bvh.node_span(c.first);
-                            list[i] = node_entry(&mesh.bvh, &q, c0, p, path);
-                            list[len] = node_entry(&mesh.bvh, &q, c0 + 1, p, path);
+                            list[i] = node_entry(&mesh.bvh, &q, c0, p, thr, path);
+                            list[len] = node_entry(&mesh.bvh, &q, c0 + 1, p, thr, path);
                             len += 1;
                             continue;
                         }
@@ -978,6 +1011,7 @@ pub fn find_pairs(
                 ws.stats.rebuilds += 1;
                 ws.stats.refreshes += refresh as u64;
                 let mut v = LeafVisitor {
+                    bvh: &mesh.bvh,
                     tris,
                     q,
                     r,

@@ -305,7 +305,14 @@ fn check(
 }
 
 fn build(rng: &mut ChaCha8Rng) -> Vec<AnatomyMesh> {
-    let n = rng.random_range(3..14);
+    // Coarse grids (triangles of 4-20 mm, larger than the 5 mm sub-segments) and, in a
+    // third of the cases, fine ones (1.3-2 mm), whose BVH nodes are small enough for
+    // the lens bound (`bvh.rs`) to be used.
+    let n = if rng.random_range(0..3) == 0 {
+        rng.random_range(30..46)
+    } else {
+        rng.random_range(3..14)
+    };
     let loose = rng.random_range(0..20);
     let raw_a = random_mesh(rng, n, loose);
     let raw_b = random_mesh(rng, 4, 10);
@@ -777,5 +784,91 @@ fn tolerance_contract_on_near_tangent_dense_surface() {
             assert!(!ws.pairs().is_empty());
             check(&ws, &meshes, &tool, &settings, &pose);
         }
+    }
+}
+
+/// The case the lens bound (`bvh.rs`) was made for: a fine tube wall (radius 4 mm,
+/// 0.3 mm triangles, like the bundled phantom resampled at 1M triangles) with a
+/// bent tool inside it, the shaft tilted a few degrees from the tube's axis and
+/// offset toward the wall, moving a few µm per cycle with jumps between random
+/// offsets and tilts. Every cycle is checked against brute force under the tolerance
+/// contract; the lens decides many node bounds here (a 1 % inflation of it fails).
+#[test]
+fn fine_tube_wall_with_a_tilted_shaft_matches_brute_force() {
+    let (radius, length, ring, rows) = (4e-3, 0.03, 84, 100);
+    let mut vertices = Vec::new();
+    for i in 0..=rows {
+        for j in 0..ring {
+            let th = std::f64::consts::TAU * j as f64 / ring as f64;
+            // A slight waviness so that the wall is not exactly a cylinder.
+            let r = radius * (1.0 + 0.02 * (3.0 * th).sin());
+            vertices.push([length * i as f64 / rows as f64, r * th.cos(), r * th.sin()]);
+        }
+    }
+    let id = |i: usize, j: usize| (i * ring + j % ring) as u32;
+    let mut triangles = Vec::new();
+    for i in 0..rows {
+        for j in 0..ring {
+            triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
+    }
+    let raw = RawMesh {
+        vertices,
+        triangles,
+    };
+    let meshes =
+        [AnatomyMesh::from_raw("tube", "generated", &raw, 1.0, &Pose::identity(), 1e-3).unwrap()];
+    // Tip segment 5 mm, shaft 15 mm, radius 1 mm: 4 sub-segments, along +x.
+    let tool = [
+        ToolCapsule {
+            a_tool: Point3::origin(),
+            b_tool: Point3::new(-0.005, 0.0, 0.0),
+            radius_m: 1e-3,
+        },
+        ToolCapsule {
+            a_tool: Point3::new(-0.005, 0.0, 0.0),
+            b_tool: Point3::new(-0.02, 0.0015, 0.0),
+            radius_m: 1e-3,
+        },
+    ];
+    // Exact (a wrong bound cannot hide in the tolerance), then the defaults.
+    for (tolerance_m, relative_tolerance) in [
+        (0.0, 0.0),
+        (DEFAULT_TOLERANCE_M, DEFAULT_RELATIVE_TOLERANCE),
+    ] {
+        let settings = PairSearchSettings {
+            tolerance_m,
+            relative_tolerance,
+            ..PairSearchSettings::default()
+        };
+        let mut ws = PairSearchWorkspace::new(&settings, &tool, &meshes).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut reported = 0;
+        for jump in 0..6 {
+            let offset = rng.random_range(0.2e-3..1.6e-3);
+            let phase = rng.random_range(0.0..std::f64::consts::TAU);
+            let tilt = rng.random_range(0.01..0.08);
+            for step in 0..15 {
+                let t = (jump * 15 + step) as f64;
+                let pose = Pose::from_parts(
+                    Vector3::new(0.024 + 5e-6 * t, offset * phase.cos(), offset * phase.sin())
+                        .into(),
+                    UnitQuaternion::from_scaled_axis(
+                        Vector3::new(0.0, phase.cos(), phase.sin()) * tilt,
+                    ),
+                );
+                if step % 5 == 4 {
+                    ws.reset(); // a cold search: no seed from the previous cycle
+                }
+                find_pairs(&meshes, &tool, &settings, &pose, &mut ws).unwrap();
+                reported += ws.pairs().len();
+                check(&ws, &meshes, &tool, &settings, &pose);
+            }
+        }
+        assert!(
+            reported > 0,
+            "the wall was never within the search distance"
+        );
     }
 }
