@@ -805,9 +805,9 @@ mod tests {
         /// The lens bound against the oracle: never above the segment's distance to
         /// the lens (Dykstra projections, minimised over the segment by sampling and
         /// ternary search on the convex distance), hence never above the distance to
-        /// the node's triangles; within 0.1 µm of it unless it stopped early above `p`
-        /// or at its step limit (then still within 5 µm); and its supporting plane
-        /// holds every vertex of the node.
+        /// the node's triangles; at most 1 µm below it (it stops at 0.1 µm or after
+        /// `LENS_STEPS` steps); and its supporting plane holds every vertex of the
+        /// node.
         #[test]
         fn lens_bound_against_dykstra(
             c in proptest::collection::vec(-1.0f64..1.0, 10),

@@ -52,9 +52,21 @@ fn oracle_distance(a: &Point3<f64>, b: &Point3<f64>, t: &[Point3<f64>; 3]) -> f6
 
 /// A bumpy height-field patch (metres, about 6 cm square) plus a few loose triangles:
 /// many near-ties, ridges, and islands.
+/// The two triangles of every cell of a `rows` x `cols` grid of quads, with `id(i, j)`
+/// the vertex at grid corner `(i, j)` (`0..=rows`, `0..=cols`).
+fn grid_triangles(rows: usize, cols: usize, id: impl Fn(usize, usize) -> u32) -> Vec<[u32; 3]> {
+    let mut triangles = Vec::with_capacity(2 * rows * cols);
+    for i in 0..rows {
+        for j in 0..cols {
+            triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
+    }
+    triangles
+}
+
 fn random_mesh(rng: &mut ChaCha8Rng, n: usize, loose: usize) -> RawMesh {
     let mut vertices = Vec::new();
-    let mut triangles = Vec::new();
     let (f1, f2, amp) = (
         rng.random_range(20.0..120.0),
         rng.random_range(20.0..120.0),
@@ -68,13 +80,7 @@ fn random_mesh(rng: &mut ChaCha8Rng, n: usize, loose: usize) -> RawMesh {
             vertices.push([x, y, z]);
         }
     }
-    let id = |i: usize, j: usize| (i * (n + 1) + j) as u32;
-    for i in 0..n {
-        for j in 0..n {
-            triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
+    let mut triangles = grid_triangles(n, n, |i, j| (i * (n + 1) + j) as u32);
     for _ in 0..loose {
         let c = [
             rng.random_range(-0.03..0.03),
@@ -739,7 +745,6 @@ fn one_shot_queries_match_parry() {
 fn tolerance_contract_on_near_tangent_dense_surface() {
     let n = 60;
     let mut vertices = Vec::new();
-    let mut triangles = Vec::new();
     for i in 0..=n {
         for j in 0..=n {
             let x = -0.02 + 0.04 * i as f64 / n as f64;
@@ -747,13 +752,7 @@ fn tolerance_contract_on_near_tangent_dense_surface() {
             vertices.push([x, y, y * y / 0.04 + x * x / 0.8]);
         }
     }
-    let id = |i: usize, j: usize| (i * (n + 1) + j) as u32;
-    for i in 0..n {
-        for j in 0..n {
-            triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
+    let triangles = grid_triangles(n, n, |i, j| (i * (n + 1) + j) as u32);
     let raw = RawMesh {
         vertices,
         triangles,
@@ -805,14 +804,7 @@ fn fine_tube_wall_with_a_tilted_shaft_matches_brute_force() {
             vertices.push([length * i as f64 / rows as f64, r * th.cos(), r * th.sin()]);
         }
     }
-    let id = |i: usize, j: usize| (i * ring + j % ring) as u32;
-    let mut triangles = Vec::new();
-    for i in 0..rows {
-        for j in 0..ring {
-            triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
+    let triangles = grid_triangles(rows, ring, |i, j| (i * ring + j % ring) as u32);
     let raw = RawMesh {
         vertices,
         triangles,
