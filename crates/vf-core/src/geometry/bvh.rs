@@ -147,21 +147,12 @@ impl SegQuery {
             None
         };
         // The face of the slab that faces the segment (the larger end gap).
-        let (u_face, h_face) = if nn.norm_squared() == 0.0 {
-            (V::zeros(), f64::INFINITY)
-        } else if pa.min(pb) - hi >= lo - pa.max(pb) {
-            (nn, hi)
-        } else {
-            (-nn, -lo)
-        };
+        let (u_face, h_face) = facing_face(&nn, lo, hi, pa, pb);
         let lens = |old: f64| -> (f64, V, f64) {
             // The lens lies in the ball, so the segment comes within f_min + 2 r of it:
             // when that is not above `floor` the lens cannot change a decision.
-            if old > lens_below
-                || nn.norm_squared() == 0.0
-                || f_min + 2.0 * r <= floor
-                || r * r > LENS_RADIUS_SQ * self.dd
-            {
+            // (A node without a slab has a zero face, and `lens_bound` declines it.)
+            if old > lens_below || f_min + 2.0 * r <= floor || r * r > LENS_RADIUS_SQ * self.dd {
                 return (old - BOUND_EPS, u_face, h_face);
             }
             match self.lens_bound(&c, r, &u_face, h_face, tf, p, floor) {
@@ -382,6 +373,20 @@ impl SegQuery {
         }
         let (m, h) = plane(best.1, best.2);
         Some((lower, m, h))
+    }
+}
+
+/// The face of the slab `lo <= n · y <= hi` that faces a segment whose ends project to
+/// `pa`, `pb` on `n` (the side with the larger end gap), as a half-space `m · y <= h`
+/// holding the slab; `(0, +inf)` for a node without a slab (zero normal).
+#[inline]
+fn facing_face(n: &V, lo: f64, hi: f64, pa: f64, pb: f64) -> (V, f64) {
+    if n.norm_squared() == 0.0 {
+        (V::zeros(), f64::INFINITY)
+    } else if pa.min(pb) - hi >= lo - pa.max(pb) {
+        (*n, hi)
+    } else {
+        (-n, -lo)
     }
 }
 
@@ -672,17 +677,14 @@ impl Bvh {
     pub fn node_plane(&self, q: &SegQuery, node: u32) -> (V, f64) {
         let n = &self.nodes[node as usize];
         let nn = V::new(n.normal[0] as f64, n.normal[1] as f64, n.normal[2] as f64);
-        if nn.norm_squared() == 0.0 {
-            return (V::zeros(), f64::INFINITY);
-        }
         let pa = nn.dot(&q.a);
-        let pb = pa + nn.dot(&q.d);
-        let (lo, hi) = (n.slab_lo as f64, n.slab_hi as f64);
-        if pa.min(pb) - hi >= lo - pa.max(pb) {
-            (nn, hi)
-        } else {
-            (-nn, -lo)
-        }
+        facing_face(
+            &nn,
+            n.slab_lo as f64,
+            n.slab_hi as f64,
+            pa,
+            pa + nn.dot(&q.d),
+        )
     }
 
     /// `(first, count)` of node `node`: a leaf's triangles `first..first + count`
@@ -789,14 +791,9 @@ mod tests {
             node.normal[1] as f64,
             node.normal[2] as f64,
         );
-        let (lo, hi) = (node.slab_lo as f64, node.slab_hi as f64);
         let pa = nn.dot(&q.a);
-        let pb = pa + nn.dot(&q.d);
-        let (n, h) = if pa.min(pb) - hi >= lo - pa.max(pb) {
-            (nn, hi)
-        } else {
-            (-nn, -lo)
-        };
+        let (lo, hi) = (node.slab_lo as f64, node.slab_hi as f64);
+        let (n, h) = facing_face(&nn, lo, hi, pa, pa + nn.dot(&q.d));
         (c, node.radius as f64, n, h)
     }
 
