@@ -8,6 +8,8 @@ mod path;
 mod phantom;
 mod qp_cross;
 mod qp_dense;
+mod qp_oracle;
+mod qp_verdicts;
 mod registration;
 mod robot;
 mod scene;
