@@ -21,7 +21,7 @@
 
 pub mod clarabel;
 
-pub use clarabel::{ClarabelQpSolver, ClarabelSetupError};
+pub use clarabel::{ClarabelQpSolver, ClarabelSetupError, ClarabelStats};
 
 use nalgebra::{SMatrix, SVector};
 
