@@ -12,6 +12,9 @@
 //!   the path and, every other 500 cycles, 3 N into the nearest wall (so boundary
 //!   constraints are active); restarted at the home configuration at the path's end.
 //!   The bench also prints its own median and p99 over 10,000 consecutive steps.
+//! * `step_clarabel/<scene>`: the same loop with the Clarabel backend as the primary
+//!   solver (the dense solver as its fallback); its own figures over 2,000 steps also
+//!   give the median time inside the solver.
 //!
 //! Run: `cargo bench -p vf-core --bench scene`. The TRIDENT scene needs the data in
 //! `../shared/data/trident/`; without it those benchmarks are skipped with a message.
@@ -100,40 +103,50 @@ fn bench_scene(c: &mut Criterion, name: &str) {
             black_box(tracker.project(&scene.path, &tip).ok())
         })
     });
-    bench_step(c, &scene);
+    bench_step(c, &scene, QpBackend::Dense);
+    bench_step(c, &scene, QpBackend::Clarabel);
 }
 
 #[path = "common/push_protocol.rs"]
 mod push_protocol;
 use push_protocol::push_step;
 
-fn bench_step(c: &mut Criterion, scene: &Scene) {
+fn bench_step(c: &mut Criterion, scene: &Scene, backend: QpBackend) {
     let opts = ControllerOptions {
-        backend: QpBackend::Dense,
+        backend,
         fallback: true,
     };
     let mut ctl = match Controller::new(scene, opts) {
         Ok(c) => c,
         Err(e) => panic!("controller: {e}"),
     };
+    let (label, steps) = match backend {
+        QpBackend::Dense => ("step", 10_000),
+        QpBackend::Clarabel => ("step_clarabel", 2_000),
+    };
     let mut kin = KinematicsWorkspace::new(&scene.robot);
     let mut q = scene.home_q;
     let t0 = Instant::now();
-    let mut times: Vec<f64> = (0..10_000)
-        .map(|k| push_step(scene, &mut ctl, &mut kin, &mut q, k))
-        .collect();
+    let mut times = Vec::with_capacity(steps);
+    let mut solve_times = Vec::with_capacity(steps);
+    for k in 0..steps {
+        times.push(push_step(scene, &mut ctl, &mut kin, &mut q, k));
+        solve_times.push(ctl.report().solve_time_s);
+    }
     let wall = t0.elapsed().as_secs_f64();
     times.sort_by(f64::total_cmp);
+    solve_times.sort_by(f64::total_cmp);
     println!(
-        "step/{}: 10,000 steps, median {:.1} us, p99 {:.1} us, max {:.1} us ({:.1} us per step including the input model)",
+        "{label}/{}: {steps} steps, median {:.1} us (solver {:.1} us), p99 {:.1} us, max {:.1} us ({:.1} us per step including the input model)",
         scene.name,
-        times[5000] * 1e6,
-        times[9900] * 1e6,
-        times[9999] * 1e6,
-        wall / 10_000.0 * 1e6
+        times[steps / 2] * 1e6,
+        solve_times[steps / 2] * 1e6,
+        times[steps * 99 / 100] * 1e6,
+        times[steps - 1] * 1e6,
+        wall / steps as f64 * 1e6
     );
     let mut k = 0usize;
-    c.bench_function(&format!("step/{}", scene.name), |b| {
+    c.bench_function(&format!("{label}/{}", scene.name), |b| {
         b.iter(|| {
             k += 1;
             black_box(push_step(scene, &mut ctl, &mut kin, &mut q, k))
