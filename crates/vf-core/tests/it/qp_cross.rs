@@ -796,6 +796,8 @@ fn run_random_cross_check() -> RandomRun {
     };
     let mut scratch: Vec<QpProblem> = (1..=MAX_QP_VARS).map(QpProblem::new).collect();
     let mut tallies = Vec::new();
+    // The backend's work: retries, phase-1 solves, polished and solved problems.
+    let mut work = [0usize; 4];
     for class in Class::ALL {
         let (mut td, mut tr, mut tb, mut ts) = (
             DenseTally::default(),
@@ -812,6 +814,11 @@ fn run_random_cross_check() -> RandomRun {
             let w = solve_with(&mut dense_warm, p);
             let r = reference_clarabel(p);
             let b = solve_with(&mut backend[p.n - 1], p);
+            let st = backend[p.n - 1].last_stats();
+            work[0] += usize::from(st.retried);
+            work[1] += usize::from(st.phase1);
+            work[2] += usize::from(st.polished);
+            work[3] += usize::from(b.is_ok());
             let sb = scaled_backend(&mut backend[p.n - 1], p, &mut scratch[p.n - 1]);
             let tag = format!("seed {seed:#x} ({case})");
             for f in check_dense(&case, &d, &w, &mut td) {
@@ -882,6 +889,11 @@ fn run_random_cross_check() -> RandomRun {
             }
         }
     }
+    println!(
+        "ClarabelQpSolver backend work: {} retries, {} phase-1 solves, {} of {} solutions \
+         polished",
+        work[0], work[1], work[2], work[3]
+    );
     println!(
         "total cases: {}; failed assertions: dense {}, reference Clarabel {}, backend {}, \
          backend on pre-scaled data {}",
@@ -1106,6 +1118,8 @@ fn cross_check_scene(name: &str) -> Option<SceneRun> {
         backend: SceneTally::default(),
     };
     let (mut worst_kappa, mut worst_kkt, mut worst_viol): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    // The backend's work: retries, phase-1 solves, polished solutions, iterations.
+    let mut work = [0usize; 4];
     for (i, p) in qps.iter().enumerate() {
         worst_kappa = worst_kappa.max(condition_number(p));
         let d = solve_with(&mut dense, p);
@@ -1124,6 +1138,11 @@ fn cross_check_scene(name: &str) -> Option<SceneRun> {
         }
         run.reference.check(i, p, &d, &reference_clarabel(p));
         run.backend.check(i, p, &d, &solve_with(&mut backend, p));
+        let st = backend.last_stats();
+        work[0] += usize::from(st.retried);
+        work[1] += usize::from(st.phase1);
+        work[2] += usize::from(st.polished);
+        work[3] += st.iterations;
     }
     println!(
         "scene {name}: {} QPs (n = {n}, m up to {m_max}, cond(H) up to {worst_kappa:.1e}); \
@@ -1132,6 +1151,14 @@ fn cross_check_scene(name: &str) -> Option<SceneRun> {
     );
     run.reference.print(name, "reference Clarabel");
     run.backend.print(name, "ClarabelQpSolver");
+    println!(
+        "  {name} ClarabelQpSolver work: {} retries, {} phase-1 solves, {} polished, {:.2} \
+         interior-point iterations per QP",
+        work[0],
+        work[1],
+        work[2],
+        work[3] as f64 / qps.len() as f64
+    );
     for f in &run.dense_failures {
         println!("FAIL {name} dense: {f}");
     }
