@@ -114,7 +114,12 @@ fn bench_scene(c: &mut Criterion, name: &str, group_name: &str) {
     };
     let mut clarabel = new_clarabel(m_max);
     let rows = controller_rows(&scene);
+    let t0 = Instant::now();
     let mut clarabel_ctl = new_clarabel(rows);
+    println!(
+        "clarabel/{name}: set-up for {rows} rows {:.2} ms",
+        t0.elapsed().as_secs_f64() * 1e3
+    );
     own_loop(
         &format!("clarabel/{name} (m_max {m_max})"),
         &mut clarabel,

@@ -50,36 +50,50 @@
 //! # Decisions
 //!
 //! * **Tolerances 1e-10 (first attempt), 1e-9 (retry), on the scaled problem** (they
-//!   were 1e-13 and 1e-11). In the scaled units every row has unit length and the
-//!   largest `|b̂_i|` or `|ĝ_j|` is 1, so Clarabel's feasibility tolerance is a row
-//!   violation relative to the data's own scale: 1e-10 of it is four orders below the
-//!   relative 1e-6 at which the controller checks its result against every linearised
-//!   row, and nine below the µm on which the true-geometry check works. The duality gap
-//!   does not decide `x` here: polishing replaces the interior point by the exact KKT
-//!   point whenever the active set is right, so the interior point only has to
-//!   separate active from inactive rows (`z > s`). Measured on the cross-check
-//!   (`tests/it/qp_cross.rs`, see `docs/qp-crosscheck.md`): at 1e-10 every scene QP is
-//!   still polished and every tally is as good as at 1e-13, at 1e-9 the interior
-//!   points that polishing cannot improve drift to 5e-7 from the known optimum, at
-//!   1e-8 one random problem fails the 1e-6 agreement. 1e-10 takes about 12 iterations
-//!   where 1e-13 took about 15.
+//!   were 1e-13 and 1e-11). The controller needs primal feasibility on its rows' scale,
+//!   not 1e-13: it accepts a result whose worst row violation is within `1e-6 |b_k| +
+//!   1e-12` (relative, with an absolute floor) and then checks the true geometry to
+//!   the µm. In the scaled units every row has unit length and the largest `|b̂_i|` or
+//!   `|ĝ_j|` is 1, so Clarabel's feasibility tolerance bounds row `i`'s violation by
+//!   `1e-10 r_i sigma` in its own units: 1e-10 of the problem's largest right-hand side
+//!   (millimetres and milliradians for the controller's distance and velocity-limited
+//!   joint rows; of order 1 once the tip-direction slack is freed, whose bound row has
+//!   `b = -(10 |dp| + 1)`), four orders below the relative 1e-6. That is the interior point; the
+//!   result is normally the polished point, exact up to rounding, and the interior
+//!   point only has to tell active from inactive rows (`z > s`). Only when polishing
+//!   fails is the interior point returned; on a row with `b = 0` its violation can then
+//!   exceed the controller's 1e-12 floor, and the controller holds (a safe outcome; on
+//!   the 1,322 scene QPs of the benchmark and the 1,257 of the cross-check polishing
+//!   never failed). Measured on the cross-check (`tests/it/qp_cross.rs`, see
+//!   `docs/qp-crosscheck.md`): at 1e-10 every scene tally is as it was at 1e-13; at
+//!   1e-9 the interior points that polishing cannot improve (degenerate random
+//!   problems) drift to 5e-7 from the known optimum; at 1e-8 one random problem fails
+//!   the 1e-6 agreement. 1e-10 takes about 12 iterations where 1e-13 took about 15.
 //! * **No iterative refinement in the first attempt.** Each KKT solve was refined to
-//!   Clarabel's 1e-13 relative residual (up to 10 extra solves and KKT products); on
-//!   these 8-variable problems the refinement was 45 % of the instructions of a solve
-//!   and the refined steps did not change which rows come out active. The retry keeps
+//!   Clarabel's 1e-13 relative residual (a KKT product and a second triangular solve
+//!   per KKT solve on these problems): a third of the instructions of a solve, for
+//!   steps whose extra digits do not change which rows come out active. The retry keeps
 //!   refinement on: it is the careful attempt for problems the first could not settle.
+//! * **`AlmostSolved` is accepted when polishing verifies the KKT point.** Clarabel's
+//!   reduced-accuracy status is a failure on its own (the point may violate rows by
+//!   1e-4), but a polished point is checked against every row and every multiplier,
+//!   which proves it the optimum of the convex QP whatever the interior point's status.
+//!   Without this, a well-conditioned random problem (seed 0x5f0b89b1) ended
+//!   `Numerical` on the 8-row stage; the retry and the phase-1 LP ran 0 times on the
+//!   10,600 random problems after the change.
 //! * **Stages of [`ROW_STEP`] rows instead of one solver padded to `m_max`.** The
 //!   controller sizes the backend for its worst case (57 rows for the bundled robot and
 //!   32 pairs) while its QPs have 20-30 rows; every padding row costs a KKT row in each
-//!   factorisation and solve (a 28-row QP took 1.7x as long padded to 57). With stages
-//!   of 8 rows at most 7 padding rows remain. The price is set-up time and memory (three
-//!   Clarabel solvers per stage, built once; no allocation at solve time beyond
-//!   Clarabel's own).
-//! * Kept as they are: Clarabel's static and dynamic regularisation (they cost nothing
-//!   measurable and keep the quasi-definite factorisation safe), the direct solver
-//!   QDLDL (the only one without an optional feature in 0.11; faer's sparse LDL is
-//!   built for large problems), and Clarabel's timers (about 5 % of a solve; they
-//!   cannot be switched off in 0.11).
+//!   factorisation and solve (the TRIDENT QPs took 1.7x the instructions padded to 57
+//!   rows as at their own 28). With stages of 8 rows at most 7 padding rows remain.
+//!   The price is paid at set-up: three Clarabel solvers per stage (24 for 57 rows),
+//!   built in about 0.8 ms instead of 0.14 ms (`--bench qp` prints it); a solve
+//!   allocates nothing beyond Clarabel's own.
+//! * Not changed: Clarabel's static and dynamic regularisation (they keep the
+//!   quasi-definite factorisation safe; not measured separately), the direct solver
+//!   QDLDL (faer needs Clarabel's optional `faer-sparse` feature; not tried), and
+//!   Clarabel's timers (7 % of a solve now, and they allocate; they cannot be switched
+//!   off in 0.11).
 
 mod polish;
 mod stage;
