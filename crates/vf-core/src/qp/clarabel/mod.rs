@@ -573,4 +573,48 @@ mod tests {
             let _ = QpVector::zeros();
         }
     }
+
+    #[test]
+    fn every_row_count_is_solved_on_the_smallest_stage_that_holds_it() {
+        // Rows x_(i mod 3) >= -0.1 i / m (each variable's tightest bound is its first
+        // row's), with c = (-1, 0.4, -2): hand-derived minimiser x_j = max(c_j,
+        // tightest bound of j), or c_j without a row on j. Row counts
+        // 0..=20 cross the stage boundaries 8 and 16 of a solver built for 20 rows.
+        let c = [-1.0, 0.4, -2.0];
+        let mut s = ClarabelQpSolver::new(3, 20).unwrap();
+        assert_eq!(s.stage_rows().collect::<Vec<_>>(), vec![8, 16, 20]);
+        let mut out = QpSolution::default();
+        for m in 0..=20 {
+            let rows: Vec<([f64; 3], f64)> = (0..m)
+                .map(|i| {
+                    let mut a = [0.0; 3];
+                    a[i % 3] = 1.0;
+                    (a, -0.1 * i as f64 / m as f64)
+                })
+                .collect();
+            let rows: Vec<(&[f64], f64)> = rows.iter().map(|(a, b)| (&a[..], *b)).collect();
+            let p = projection(3, &c, &rows);
+            s.solve(&p, &mut out).unwrap();
+            let want_stage = if m <= 8 {
+                8
+            } else if m <= 16 {
+                16
+            } else {
+                20
+            };
+            assert_eq!(s.last_stats().stage_rows, want_stage, "m = {m}");
+            for j in 0..3 {
+                let tightest = (0..m)
+                    .filter(|i| i % 3 == j)
+                    .map(|i| -0.1 * i as f64 / m as f64)
+                    .fold(f64::NEG_INFINITY, f64::max);
+                let want = c[j].max(tightest);
+                assert!(
+                    (out.x[j] - want).abs() < 1e-9,
+                    "m = {m}, x[{j}] = {} vs {want}",
+                    out.x[j]
+                );
+            }
+        }
+    }
 }
