@@ -16,13 +16,18 @@
 //! off: the variables by `diag(H)^(-1/2)` (a unit-diagonal Hessian), each row to unit
 //! length in the scaled variables, and everything by the data's magnitude `sigma`
 //! (Clarabel's tolerances are absolute, while joint increments are 1e-6 to 1e-3 m or
-//! rad). The result and the multipliers are scaled back. Clarabel's `AlmostSolved`
-//! (reduced accuracy) is reported as [`QpError::Numerical`].
+//! rad). The result and the multipliers are scaled back.
+//!
+//! Attempts (`stage.rs`): a first attempt at tolerance 1e-10 without iterative
+//! refinement; when it does not settle, a retry at 1e-9 with refinement. Clarabel's
+//! `AlmostSolved` (reduced accuracy) is accepted only when polishing turns it into a
+//! verified KKT point; otherwise it goes to the retry, and after the retry it is a
+//! [`QpError::Numerical`].
 //!
 //! Polishing (`polish.rs`): an interior point stops at a small duality gap, which
 //! leaves `x` loose along weakly curved directions (the controller's Hessian has a
 //! condition number of about 1e8: the paper's small joint-motion weight against the tip
-//! weight). After a `Solved`, the rows with `z > s` are taken as the active set and the
+//! weight). After a `Solved` (or `AlmostSolved`), the rows with `z > s` are taken as the active set and the
 //! equality-constrained minimiser on them is computed exactly (range-space method,
 //! fixed-size Cholesky factors); it replaces the interior point only when its
 //! multipliers are non-negative and every row holds, i.e. when it is the KKT point of
