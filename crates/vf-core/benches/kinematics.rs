@@ -1,6 +1,7 @@
 //! Kinematics benchmark on the bundled Steady-Hand RCM robot: forward kinematics alone,
 //! and one control cycle's worth (FK + tip Jacobian + 33 point Jacobians spread along
-//! the bent pointer).
+//! the bent pointer); and forward kinematics of the PSM-like test robot, whose 19 posed
+//! links include 9 on branches off the path (the cost of posing every link).
 //!
 //! Run: `cargo bench -p vf-core --bench kinematics`.
 
@@ -63,5 +64,27 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+fn bench_branches(c: &mut Criterion) {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/robot/psm_like.urdf"
+    );
+    let m = match RobotModel::from_urdf_file(path, "base", "tool_tip") {
+        Ok(m) => m,
+        Err(e) => panic!("test robot must load: {e}"),
+    };
+    let mut ws = KinematicsWorkspace::new(&m);
+    let mut q = JointVector::zeros();
+    for (i, v) in [0.3, -0.2, 0.1, 1.0, 0.4].into_iter().enumerate() {
+        q[i] = v;
+    }
+    c.bench_function("fk_psm_like_19_links", |b| {
+        b.iter(|| {
+            let r = m.forward_kinematics(&mut ws, black_box(&q));
+            black_box((r.is_ok(), ws.tool_pose()));
+        })
+    });
+}
+
+criterion_group!(benches, bench, bench_branches);
 criterion_main!(benches);

@@ -100,18 +100,18 @@ pub enum UrdfLoadError {
         /// The joint's URDF type.
         kind: String,
     },
-    /// An actuated `revolute` or `prismatic` joint has no `<limit>` element (`field` =
-    /// `"limit"`), or (URDF 1.2, where omitted attributes mean "unbounded") lacks the
-    /// `lower`, `upper` or `velocity` attribute.
+    /// An actuated `revolute` or `prismatic` joint has no position limits: no `<limit>`
+    /// element (`field` = `"limit"`), or (URDF 1.2, where omitted attributes mean
+    /// "unbounded") no `lower` or `upper` attribute, and no override gives them.
     #[error(
-        "{file}: joint '{joint}' is missing its {field} (required for revolute and prismatic joints)"
+        "{file}: joint '{joint}' is missing its {field} (required for revolute and prismatic joints; a joint-limit override, `robot.joint_limits.{joint}` in a scene, may give it)"
     )]
     MissingLimit {
         /// The input's name.
         file: String,
         /// The joint's name.
         joint: String,
-        /// `"limit"` (the whole element) or `"limit lower"`, `"limit upper"`, `"limit velocity"`.
+        /// `"limit"` (the whole element) or `"limit lower"`, `"limit upper"`.
         field: &'static str,
     },
     /// More than [`MAX_DOF`](super::MAX_DOF) independent joints on the path.
@@ -128,8 +128,10 @@ pub enum UrdfLoadError {
         /// The capacity, [`MAX_DOF`](super::MAX_DOF).
         max: usize,
     },
-    /// A `<mimic>` element refers to a joint that does not exist, is not on the
-    /// base -> tool path, is fixed, or forms a mimic cycle.
+    /// A `<mimic>` element of a posed joint refers to a joint that does not exist, is
+    /// fixed or has more than one degree of freedom, or the mimic relations form a
+    /// cycle. `joint` is the joint whose `<mimic>` is at fault (for a cycle: the posed
+    /// joint whose mimic chain loops).
     #[error("{file}: joint '{joint}' mimics '{master}': {reason}")]
     BadMimic {
         /// The input's name.
@@ -141,8 +143,9 @@ pub enum UrdfLoadError {
         /// What is wrong.
         reason: &'static str,
     },
-    /// A numeric field of a joint is unusable: not finite, a zero axis, `lower > upper`,
-    /// a non-positive velocity limit, a negative effort limit.
+    /// A numeric field of a joint in the URDF is unusable: not finite, a zero axis,
+    /// `lower > upper`, a negative velocity or effort limit. (A zero or absent velocity
+    /// or effort limit is a [`RobotLoadWarning`], not an error.)
     #[error("{file}: joint '{joint}': {field} = {value} {reason}")]
     InvalidValue {
         /// The input's name.
@@ -172,4 +175,187 @@ pub enum UrdfLoadError {
         /// The offending value.
         value: f64,
     },
+    /// An entry of the [`RobotLoadOptions`](super::RobotLoadOptions) is unusable: it names
+    /// no joint, a joint it cannot apply to, or gives a value out of range (including
+    /// a joint-limit override that contradicts the URDF's other limit).
+    #[error("{file}: {table} entry for joint '{joint}'{}: {reason}", field_suffix(*.field, *.value))]
+    BadOption {
+        /// The input's name.
+        file: String,
+        /// Which table of the options.
+        table: OptionTable,
+        /// The joint name, as given in the options.
+        joint: String,
+        /// The field of the entry (`"lower"`, `"upper"`, `"velocity"`, `"effort"` for a
+        /// joint-limit override); `None` for the entry as a whole (a name that cannot be
+        /// used, or an off-path value).
+        field: Option<&'static str>,
+        /// The offending value (NaN when the name itself is at fault).
+        value: f64,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn field_suffix(field: Option<&'static str>, value: f64) -> String {
+    match field {
+        Some(f) => format!(" field `{f}` = {value}"),
+        None if value.is_nan() => String::new(),
+        None => format!(" = {value}"),
+    }
+}
+
+/// The table of the [`RobotLoadOptions`](super::RobotLoadOptions) an entry belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OptionTable {
+    /// [`RobotLoadOptions::joint_limits`](super::RobotLoadOptions::joint_limits) (a
+    /// scene's `[robot.joint_limits.<joint>]`).
+    JointLimits,
+    /// [`RobotLoadOptions::off_path_q`](super::RobotLoadOptions::off_path_q) (a scene's
+    /// `[robot.off_path_q]`).
+    OffPathQ,
+}
+
+impl OptionTable {
+    /// The key of the table in a scene file's `[robot]` section.
+    pub fn scene_key(self) -> &'static str {
+        match self {
+            Self::JointLimits => "joint_limits",
+            Self::OffPathQ => "off_path_q",
+        }
+    }
+}
+
+impl fmt::Display for OptionTable {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.scene_key())
+    }
+}
+
+/// Which limit of a joint a [`RobotLoadWarning::UnusableLimit`] is about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LimitField {
+    /// The `<limit velocity>` attribute (rad/s or m/s).
+    Velocity,
+    /// The `<limit effort>` attribute (N·m or N).
+    Effort,
+}
+
+impl LimitField {
+    /// The field's name in a joint-limit override (`"velocity"`, `"effort"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Velocity => "velocity",
+            Self::Effort => "effort",
+        }
+    }
+}
+
+/// Something a URDF loads with but a user should know:
+/// [`RobotModel::load_warnings`](super::RobotModel::load_warnings).
+///
+/// Every variant names the URDF (`file`) and the joint; `Display` says what was found and
+/// what it means for the model.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RobotLoadWarning {
+    /// The velocity or effort limit of an independent joint (an entry of `q`) is zero or
+    /// not given (CAD exports often write `velocity="0" effort="0"`), after the
+    /// overrides. The model stores it as found (0, or `+inf` when not given); a
+    /// controller refuses a joint without a positive finite velocity limit. Effort
+    /// limits are informational in vf-core.
+    UnusableLimit {
+        /// The URDF's name.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// Which limit.
+        field: LimitField,
+        /// The value written (`Some(0.0)`), or `None` when the URDF does not give one (no
+        /// `<limit>` on a continuous joint, or an attribute omitted in URDF 1.2). In URDF
+        /// 1.0 an omitted `effort` reads as 0.
+        value: Option<f64>,
+    },
+    /// A joint on the base -> tool path is a mimic whose (final) master is an independent
+    /// joint off the path: its value is `value`, fixed by the master's held value, so
+    /// the joint does not move and has no Jacobian column.
+    HeldPathJoint {
+        /// The URDF's name.
+        file: String,
+        /// The joint on the path.
+        joint: String,
+        /// The independent off-path joint it finally depends on.
+        master: String,
+        /// The joint's resulting value (rad or m).
+        value: f64,
+    },
+    /// A `floating`, `planar` or `spherical` joint below the base link, off the path: the
+    /// model has no value for it, so its child is posed at the joint's `<origin>` (the
+    /// joint's zero configuration).
+    MultiDofJointAtOrigin {
+        /// The URDF's name.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// Its URDF type.
+        kind: String,
+    },
+}
+
+impl RobotLoadWarning {
+    /// The URDF's name (the path for files, the `source` argument for strings).
+    pub fn file(&self) -> &str {
+        match self {
+            Self::UnusableLimit { file, .. }
+            | Self::HeldPathJoint { file, .. }
+            | Self::MultiDofJointAtOrigin { file, .. } => file,
+        }
+    }
+
+    /// The joint the warning is about.
+    pub fn joint(&self) -> &str {
+        match self {
+            Self::UnusableLimit { joint, .. }
+            | Self::HeldPathJoint { joint, .. }
+            | Self::MultiDofJointAtOrigin { joint, .. } => joint,
+        }
+    }
+}
+
+impl fmt::Display for RobotLoadWarning {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::UnusableLimit {
+                file,
+                joint,
+                field,
+                value,
+            } => {
+                let name = field.name();
+                match value {
+                    Some(v) => write!(f, "{file}: joint '{joint}': limit {name} = {v}")?,
+                    None => write!(f, "{file}: joint '{joint}': limit {name} is not given")?,
+                }
+                match field {
+                    LimitField::Velocity => write!(
+                        f,
+                        "; a controller needs a positive velocity limit for this joint: give one in the URDF or as `robot.joint_limits.{joint}.velocity` in the scene"
+                    ),
+                    LimitField::Effort => f.write_str(" (effort limits are not used by vf-core)"),
+                }
+            }
+            Self::HeldPathJoint {
+                file,
+                joint,
+                master,
+                value,
+            } => write!(
+                f,
+                "{file}: joint '{joint}' on the base -> tool path mimics '{master}', which is off the path: it is held at {value} and does not move"
+            ),
+            Self::MultiDofJointAtOrigin { file, joint, kind } => write!(
+                f,
+                "{file}: joint '{joint}' ({kind}) off the base -> tool path has no value: its child is posed at the joint origin"
+            ),
+        }
+    }
 }

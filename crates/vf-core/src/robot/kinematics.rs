@@ -17,8 +17,9 @@ use crate::Pose;
 pub struct KinematicsWorkspace {
     /// Pose of every posed link in the robot (base) frame, metres.
     poses: Vec<Pose>,
-    /// For each entry of `RobotModel::moving`: its axis in the robot frame scaled by the
-    /// mimic multiplier, and its origin (the child link's origin) in the robot frame.
+    /// For each entry of `RobotModel::moving` (the `q`-driven joints): its axis in the
+    /// robot frame scaled by the mimic multiplier, and its origin (the child link's
+    /// origin) in the robot frame.
     axes: Vec<(Vector3<f64>, Vector3<f64>)>,
     tool: usize,
 }
@@ -53,7 +54,8 @@ impl KinematicsWorkspace {
 }
 
 impl RobotModel {
-    /// Computes the pose of every posed link in the robot (base) frame for joint
+    /// Computes the pose of every posed link (the path, the links fixed to it, the
+    /// branches with their held and mimic joints) in the robot (base) frame for joint
     /// positions `q` (rad / m, entries `0..dof()` used) and stores them in `ws`
     /// (the paper's `Kins(q)`, eq. (2)). Joint limits are not enforced here.
     ///
@@ -121,9 +123,9 @@ impl RobotModel {
         }
     }
 
-    /// Calls `f(col, linear, angular)` for each moving joint on the path that moves link
-    /// `link`, with the joint's contribution to the velocity of the point `p` (robot
-    /// frame) per unit `q[col]` rate.
+    /// Calls `f(col, linear, angular)` for each `q`-driven joint between the base and link
+    /// `link` (those of the path, then those of the link's branch), with the joint's
+    /// contribution to the velocity of the point `p` (robot frame) per unit `q[col]` rate.
     #[inline]
     fn for_each_column(
         &self,
@@ -132,12 +134,25 @@ impl RobotModel {
         p: &Vector3<f64>,
         mut f: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
     ) {
-        let n = self.links[link].n_moving;
+        let node = &self.links[link];
+        let n = node.n_moving;
         for (m, (a, o)) in self.moving[..n].iter().zip(&ws.axes[..n]) {
             if m.prismatic {
                 f(m.col, *a, Vector3::zeros());
             } else {
                 f(m.col, a.cross(&(p - o)), *a);
+            }
+        }
+        // Only branch links (index >= chain_len) have a segment; the test keeps the
+        // path links' Jacobians (the control cycle's) free of the empty loop.
+        if link >= self.chain_len {
+            for &k in &self.branch_moving[node.branch.0..node.branch.1] {
+                let (m, (a, o)) = (&self.moving[k], &ws.axes[k]);
+                if m.prismatic {
+                    f(m.col, *a, Vector3::zeros());
+                } else {
+                    f(m.col, a.cross(&(p - o)), *a);
+                }
             }
         }
     }
@@ -158,7 +173,9 @@ impl RobotModel {
         });
     }
 
-    /// Jacobian of the velocity of a point rigidly attached to link `link`:
+    /// Jacobian of the velocity of a point rigidly attached to link `link` (any posed
+    /// link: on a branch off the path, the columns come from the path joints up to the
+    /// branch and the mimics of path joints on it; held joints contribute nothing):
     /// `ṗ = out * q̇` (m/s, robot frame). `p_robot` is the point's current position in the
     /// robot frame (metres), e.g. `ws.link_pose(link) * p_link`. Columns `>= dof()` are
     /// zero. This is the Jacobian of a tool closest point used in the boundary

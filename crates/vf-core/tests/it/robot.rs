@@ -7,8 +7,9 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vf_core::robot::{
-    JointKind, JointVector, KinematicsError, KinematicsWorkspace, MAX_DOF, PointJacobian,
-    RobotModel, TipJacobian, UrdfLoadError,
+    JointKind, JointLimitOverride, JointVector, KinematicsError, KinematicsWorkspace, LimitField,
+    MAX_DOF, OptionTable, PointJacobian, RobotLoadOptions, RobotLoadWarning, RobotModel,
+    TipJacobian, UrdfLoadError,
 };
 
 fn repo_path(rel: &str) -> PathBuf {
@@ -31,6 +32,16 @@ fn skew_arm() -> RobotModel {
         repo_path("crates/vf-core/tests/fixtures/robot/skew_arm.urdf"),
         "base",
         "tool",
+    )
+    .expect("test robot loads")
+}
+
+fn psm_like(options: &RobotLoadOptions) -> RobotModel {
+    RobotModel::from_urdf_file_with(
+        repo_path("crates/vf-core/tests/fixtures/robot/psm_like.urdf"),
+        "base",
+        "tool_tip",
+        options,
     )
     .expect("test robot loads")
 }
@@ -68,12 +79,33 @@ fn check_fixture(name: &str) {
     let path = repo_path(&format!("crates/vf-core/tests/fixtures/robot/{name}.json"));
     let text = std::fs::read_to_string(&path).expect("fixture present");
     let fx: serde_json::Value = serde_json::from_str(&text).expect("fixture is JSON");
-    let model = RobotModel::from_urdf_file(
+    let mut options = RobotLoadOptions::default();
+    for (joint, v) in fx["off_path_q"].as_object().expect("off_path_q") {
+        options
+            .off_path_q
+            .insert(joint.clone(), v.as_f64().expect("value"));
+    }
+    let model = RobotModel::from_urdf_file_with(
         repo_path(fx["urdf"].as_str().expect("urdf")),
         fx["base_link"].as_str().expect("base"),
         fx["tool_link"].as_str().expect("tool"),
+        &options,
     )
     .expect("fixture robot loads");
+    // The same links are posed (the generator applies the documented rule itself).
+    let posed: Vec<&str> = fx["posed_links"]
+        .as_array()
+        .expect("posed_links")
+        .iter()
+        .map(|n| n.as_str().expect("name"))
+        .collect();
+    let mut ours: Vec<&str> = model.link_names().iter().map(String::as_str).collect();
+    ours.sort_unstable();
+    assert_eq!(ours, posed, "{name}: posed links");
+    let posed_index: Vec<usize> = posed
+        .iter()
+        .map(|l| model.link_index(l).expect("posed"))
+        .collect();
     let names: Vec<&str> = fx["joint_names"]
         .as_array()
         .expect("joint_names")
@@ -94,23 +126,38 @@ fn check_fixture(name: &str) {
         let mut q = JointVector::zeros();
         q.as_mut_slice()[..dof].copy_from_slice(&qv);
         model.forward_kinematics(&mut ws, &q).expect("finite q");
-        let pose = ws.tool_pose();
-        let t = as_f64s(&sample["tool_translation"]);
-        for (ours, theirs) in pose.translation.vector.iter().zip(&t) {
-            assert!(
-                (ours - theirs).abs() < tol,
-                "{name} sample {s}: tool translation"
-            );
-        }
-        let rot = pose.rotation.to_rotation_matrix();
-        let rf = as_f64s(&sample["tool_rotation"]);
-        for r in 0..3 {
-            for c in 0..3 {
+        let check_pose = |pose: &vf_core::Pose, t: &[f64], rf: &[f64], what: &str| {
+            for (ours, theirs) in pose.translation.vector.iter().zip(t) {
                 assert!(
-                    (rot[(r, c)] - rf[3 * r + c]).abs() < tol,
-                    "{name} sample {s}: tool rotation"
+                    (ours - theirs).abs() < tol,
+                    "{name} sample {s}: {what} translation"
                 );
             }
+            let rot = pose.rotation.to_rotation_matrix();
+            for r in 0..3 {
+                for c in 0..3 {
+                    assert!(
+                        (rot[(r, c)] - rf[3 * r + c]).abs() < tol,
+                        "{name} sample {s}: {what} rotation"
+                    );
+                }
+            }
+        };
+        check_pose(
+            ws.tool_pose(),
+            &as_f64s(&sample["tool_translation"]),
+            &as_f64s(&sample["tool_rotation"]),
+            "tool",
+        );
+        let link_poses = sample["link_poses"].as_array().expect("link_poses");
+        assert_eq!(link_poses.len(), posed.len());
+        for ((l, &link), link_name) in link_poses.iter().zip(&posed_index).zip(&posed) {
+            check_pose(
+                ws.link_pose(link),
+                &as_f64s(&l["translation"]),
+                &as_f64s(&l["rotation"]),
+                link_name,
+            );
         }
         model.tip_jacobian(&ws, &mut jt);
         let jf = as_f64s(&sample["tip_jacobian"]);
@@ -152,6 +199,14 @@ fn steady_hand_matches_pinocchio() {
 #[test]
 fn skew_arm_matches_pinocchio() {
     check_fixture("skew_arm");
+}
+
+/// Every link of a tree with a parallelogram of mimic joints off the tool path, a
+/// mimic of a mimic on and off the path, held off-path joints (one given in the
+/// options), a path joint held by an off-path master and a base below the URDF root.
+#[test]
+fn psm_like_matches_pinocchio() {
+    check_fixture("psm_like");
 }
 
 // ---------------------------------------------------------------- finite differences
@@ -247,6 +302,13 @@ fn steady_hand_jacobians_match_finite_differences() {
 #[test]
 fn skew_arm_jacobians_match_finite_differences() {
     check_finite_differences(&skew_arm(), 2);
+}
+
+/// Also the point Jacobians of the branch links (parallelogram, fingers, the cart above
+/// the base).
+#[test]
+fn psm_like_jacobians_match_finite_differences() {
+    check_finite_differences(&psm_like(&RobotLoadOptions::default()), 4);
 }
 
 // ------------------------------------------------------ the bundled robot, by hand
@@ -345,14 +407,34 @@ fn skew_arm_structure() {
     let m = skew_arm();
     let names: Vec<&str> = m.joints().iter().map(|j| j.name.as_str()).collect();
     assert_eq!(names, ["j1", "j2", "j3", "j4", "j5", "j6"]);
-    // Posed: the path and the fixed branch; not the moving branch or the root above base.
-    for posed in ["base", "l2m", "l3f", "tool", "camera", "camera_optical"] {
-        assert!(m.link_index(posed).is_some(), "{posed}");
+    // Posed: every link, the root above the base through its fixed joint too. The
+    // chain links (path and fixed to it) come first, then the moving branch.
+    assert_eq!(m.link_names().len(), 16);
+    let chain = m.chain_link_count();
+    for on_chain in [
+        "base",
+        "l2m",
+        "l3f",
+        "tool",
+        "camera",
+        "camera_optical",
+        "world",
+    ] {
+        assert!(
+            m.link_index(on_chain).expect(on_chain) < chain,
+            "{on_chain}"
+        );
     }
-    for ignored in ["world", "branch_link", "branch_child"] {
-        assert!(m.link_index(ignored).is_none(), "{ignored}");
+    for branch in ["branch_link", "branch_child"] {
+        assert!(m.link_index(branch).expect(branch) >= chain, "{branch}");
     }
     assert_eq!(m.link_names()[m.tool_link()], "tool");
+    // The branch joint is held at 0 (inside its limits [-1, 1]).
+    assert_eq!(m.held_joints().len(), 1);
+    assert_eq!(
+        (m.held_joints()[0].name.as_str(), m.held_joints()[0].value),
+        ("branch_j", 0.0)
+    );
 }
 
 #[test]
@@ -508,6 +590,23 @@ fn missing_limit() {
     );
     // A continuous joint may omit <limit>.
     assert!(RobotModel::from_urdf_str(&one_joint(r#"type="continuous">"#), SRC, "a", "b").is_ok());
+    // URDF 1.2 without a velocity (nor an effort): loads, with a warning for each.
+    let xml = r#"<robot name="t" version="1.2"><link name="a"/><link name="b"/>
+        <joint name="j" type="prismatic"><parent link="a"/><child link="b"/>
+        <limit lower="-1" upper="1"/></joint></robot>"#;
+    let m = RobotModel::from_urdf_str(xml, SRC, "a", "b").expect("loads");
+    assert_eq!(m.velocity_limits()[0], f64::INFINITY);
+    let fields: Vec<(LimitField, Option<f64>)> = (m.load_warnings().iter())
+        .map(|w| match w {
+            RobotLoadWarning::UnusableLimit { field, value, .. } => (*field, *value),
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(
+        fields,
+        [(LimitField::Velocity, None), (LimitField::Effort, None)]
+    );
+    assert!(m.load_warnings()[0].to_string().contains("is not given"));
 }
 
 #[test]
@@ -545,19 +644,16 @@ fn bad_mimic() {
     let chain = |mimic_of: &str| {
         format!(
             r#"<robot name="t"><link name="a"/><link name="b"/><link name="c"/><link name="off"/>
-            <joint name="m" type="revolute"><parent link="a"/><child link="b"/>
-              <limit lower="-1" upper="1" velocity="1"/></joint>
+            <link name="d"/><joint name="m" type="revolute"><parent link="a"/><child link="b"/>
+              <limit lower="-1" upper="1" velocity="1" effort="1"/></joint>
             <joint name="s" type="revolute"><parent link="b"/><child link="c"/>
               <limit lower="-1" upper="1" velocity="1"/><mimic joint="{mimic_of}" multiplier="2"/></joint>
             <joint name="offpath" type="revolute"><parent link="a"/><child link="off"/>
-              <limit lower="-1" upper="1" velocity="1"/></joint></robot>"#
+              <limit lower="0.25" upper="1" velocity="1"/></joint>
+            <joint name="mount" type="fixed"><parent link="c"/><child link="d"/></joint></robot>"#
         )
     };
-    for (master, reason) in [
-        ("nosuch", "no joint"),
-        ("offpath", "not a moving joint on the base -> tool path"),
-        ("s", "cycle"),
-    ] {
+    for (master, reason) in [("nosuch", "no joint"), ("mount", "fixed"), ("s", "cycle")] {
         let err = load(&chain(master), "a", "c");
         assert!(
             matches!(&err, UrdfLoadError::BadMimic { joint, .. } if joint == "s"),
@@ -567,6 +663,26 @@ fn bad_mimic() {
     }
     let m = RobotModel::from_urdf_str(&chain("m"), SRC, "a", "c").expect("valid mimic");
     assert_eq!(m.dof(), 1);
+    // A path joint mimicking an off-path joint is held by the master's value (0 clamped
+    // into [0.25, 1]) and does not move: `m` is the only joint.
+    let m = RobotModel::from_urdf_str(&chain("offpath"), SRC, "a", "c").expect("held mimic");
+    assert_eq!(m.dof(), 1);
+    match m.load_warnings() {
+        [
+            RobotLoadWarning::HeldPathJoint {
+                joint,
+                master,
+                value,
+                ..
+            },
+        ] => {
+            assert_eq!(
+                (joint.as_str(), master.as_str(), *value),
+                ("s", "offpath", 0.5)
+            );
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]
@@ -587,10 +703,6 @@ fn invalid_value() {
         (
             r#"type="revolute"><limit lower="1" upper="-1" velocity="1"/>"#,
             "limit lower",
-        ),
-        (
-            r#"type="prismatic"><limit lower="-1" upper="1" velocity="0" effort="1"/>"#,
-            "limit velocity",
         ),
         (
             r#"type="prismatic"><limit lower="-1" upper="1" velocity="-2"/>"#,
@@ -665,4 +777,414 @@ fn invalid_geometry() {
         );
         assert_names(&err, &["'b'", field]);
     }
+}
+
+// ------------------------------------------- URDFs as they come: limits, trees, options
+
+const PSM: &str = "psm_like.urdf";
+
+/// The test robot's limits as its URDF writes them: zero and absent velocity and effort
+/// limits load, each with a warning naming the file, the joint and the field.
+#[test]
+fn zero_and_absent_rate_limits_load_with_warnings() {
+    let m = psm_like(&RobotLoadOptions::default());
+    let names: Vec<&str> = m.joints().iter().map(|j| j.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "outer_yaw",
+            "outer_pitch",
+            "outer_insertion",
+            "outer_roll",
+            "wrist_pitch"
+        ]
+    );
+    let v = m.velocity_limits();
+    assert_eq!(
+        [v[0], v[1], v[2], v[3], v[4]],
+        [0.0, 1.0, 0.0, f64::INFINITY, 2.0]
+    );
+    assert_eq!(m.joints()[1].effort_limit, 0.0);
+    assert_eq!(m.joints()[3].effort_limit, f64::INFINITY);
+    let mut limits: Vec<(String, LimitField, Option<f64>)> = Vec::new();
+    for w in m.load_warnings() {
+        let text = w.to_string();
+        assert!(text.contains(PSM) && text.contains(w.joint()), "{text}");
+        assert!(w.file().ends_with(PSM));
+        match w {
+            RobotLoadWarning::UnusableLimit {
+                joint,
+                field,
+                value,
+                ..
+            } => {
+                assert!(text.contains(&format!("limit {}", field.name())), "{text}");
+                if *field == LimitField::Velocity {
+                    assert!(
+                        text.contains(&format!("robot.joint_limits.{joint}.velocity")),
+                        "{text}"
+                    );
+                }
+                limits.push((joint.clone(), *field, *value));
+            }
+            RobotLoadWarning::HeldPathJoint {
+                joint,
+                master,
+                value,
+                ..
+            } => {
+                // tool_adapter = 0.02 * jaw + 0.001, jaw held at 0 clamped into [0.2, 1.2].
+                assert_eq!((joint.as_str(), master.as_str()), ("tool_adapter", "jaw"));
+                assert!((value - 0.005).abs() < 1e-15, "{value}");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    limits.sort_by(|a, b| a.0.cmp(&b.0));
+    let expected = [
+        ("outer_insertion", LimitField::Velocity, Some(0.0)),
+        ("outer_pitch", LimitField::Effort, Some(0.0)),
+        ("outer_roll", LimitField::Velocity, None),
+        ("outer_roll", LimitField::Effort, None),
+        ("outer_yaw", LimitField::Velocity, Some(0.0)),
+    ];
+    let got: Vec<(&str, LimitField, Option<f64>)> = limits
+        .iter()
+        .map(|(j, f, v)| (j.as_str(), *f, *v))
+        .collect();
+    assert_eq!(got, expected);
+    assert_eq!(m.load_warnings().len(), 6);
+    // Mimic and off-path joints' limits are not read: no warnings for them.
+    assert!(m.load_warnings().iter().all(|w| w.joint() != "jaw"));
+}
+
+/// Every link below the base is posed, and the base's ancestor through a fixed joint
+/// with what is fixed to it; the arm behind a moving joint above the base is not.
+#[test]
+fn psm_like_poses_every_link_of_the_robot() {
+    let m = psm_like(&RobotLoadOptions::default());
+    assert_eq!(m.link_names().len(), 19);
+    assert!(m.link_index("other_arm").is_none());
+    let chain = m.chain_link_count();
+    for l in [
+        "world",
+        "cart",
+        "tool_tip",
+        "insertion_link",
+        "adapter_link",
+    ] {
+        assert!(m.link_index(l).expect(l) < chain, "{l}");
+    }
+    for l in [
+        "pitch_front_link",
+        "pitch_top_link",
+        "jaw_link",
+        "finger_right_pad",
+    ] {
+        assert!(m.link_index(l).expect(l) >= chain, "{l}");
+    }
+    // Held: the counterweight at 0 (inside [-0.02, 0.04]), the jaw at its lower limit.
+    let held: Vec<(&str, f64)> = (m.held_joints().iter())
+        .map(|h| (h.name.as_str(), h.value))
+        .collect();
+    assert_eq!(held, [("counterweight", 0.0), ("jaw", 0.2)]);
+    // The collision cylinder of a finger is reported with the finger's link index.
+    let cyl = m.collision_cylinders();
+    assert_eq!(cyl.len(), 2);
+    assert!(cyl.iter().any(|c| m.link_names()[c.link] == "finger_left"));
+
+    // The parallelogram keeps its shape: pitch_top turns by -pitch + 0.05 relative to
+    // pitch_front, which turns with pitch; so pitch_top's orientation relative to
+    // yaw_link is a constant rotation (0.05 about the shared axis) for any q.
+    let mut ws = KinematicsWorkspace::new(&m);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (yaw, top) = (
+        m.link_index("yaw_link").expect("posed"),
+        m.link_index("pitch_top_link").expect("posed"),
+    );
+    let mut first = None;
+    for _ in 0..10 {
+        let q = random_q(&m, &mut rng);
+        m.forward_kinematics(&mut ws, &q).expect("finite");
+        let rel = ws.link_pose(yaw).rotation.inverse() * ws.link_pose(top).rotation;
+        let first = *first.get_or_insert(rel);
+        assert!(rel.angle_to(&first) < 1e-12);
+    }
+}
+
+/// An off-path value given in the options moves the links behind that joint, and the
+/// path joint that mimics it (so the tool): by hand, the adapter slides 0.02 m per
+/// radian of jaw along the wrist's x axis.
+#[test]
+fn off_path_values_pose_the_branches_and_the_held_path_joint() {
+    let base = psm_like(&RobotLoadOptions::default());
+    let mut options = RobotLoadOptions::default();
+    options.off_path_q.insert("jaw".into(), 1.0);
+    let open = psm_like(&options);
+    let q = random_q(&base, &mut ChaCha8Rng::seed_from_u64(6));
+    let mut ws0 = KinematicsWorkspace::new(&base);
+    let mut ws1 = KinematicsWorkspace::new(&open);
+    base.forward_kinematics(&mut ws0, &q).expect("finite");
+    open.forward_kinematics(&mut ws1, &q).expect("finite");
+    let wrist = base.link_index("wrist_link").expect("posed");
+    let x_wrist = ws0.link_pose(wrist).rotation * Vector3::x();
+    let shift = ws1.tool_pose().translation.vector - ws0.tool_pose().translation.vector;
+    assert!(
+        (shift - x_wrist * (0.02 * (1.0 - 0.2))).norm() < 1e-14,
+        "{shift}"
+    );
+    // The left finger turns by half the jaw's change about the wrist's z axis.
+    let f = base.link_index("finger_left").expect("posed");
+    let turn = ws0.link_pose(f).rotation.inverse() * ws1.link_pose(f).rotation;
+    assert!((turn.angle() - 0.4).abs() < 1e-14);
+    // Links not behind the jaw do not move.
+    let c = base.link_index("counterweight_link").expect("posed");
+    assert_eq!(ws0.link_pose(c), ws1.link_pose(c));
+}
+
+#[test]
+fn joint_limit_overrides_replace_the_urdf_values() {
+    let mut options = RobotLoadOptions::default();
+    let limits = &mut options.joint_limits;
+    limits.insert(
+        "outer_yaw".into(),
+        JointLimitOverride {
+            velocity: Some(0.5),
+            ..Default::default()
+        },
+    );
+    limits.insert(
+        "outer_pitch".into(),
+        JointLimitOverride {
+            lower: Some(-0.5),
+            effort: Some(3.0),
+            ..Default::default()
+        },
+    );
+    limits.insert(
+        "outer_insertion".into(),
+        JointLimitOverride {
+            velocity: Some(0.05),
+            ..Default::default()
+        },
+    );
+    limits.insert(
+        "outer_roll".into(),
+        JointLimitOverride {
+            velocity: Some(1.5),
+            effort: Some(0.2),
+            ..Default::default()
+        },
+    );
+    let m = psm_like(&options);
+    let v = m.velocity_limits();
+    assert_eq!([v[0], v[1], v[2], v[3], v[4]], [0.5, 1.0, 0.05, 1.5, 2.0]);
+    assert_eq!((m.lower_limits()[1], m.upper_limits()[1]), (-0.5, 0.8));
+    assert_eq!(m.joints()[1].effort_limit, 3.0);
+    // Only the held path joint is left to warn about.
+    assert!(
+        matches!(m.load_warnings(), [RobotLoadWarning::HeldPathJoint { .. }]),
+        "{:?}",
+        m.load_warnings()
+    );
+
+    // An override can supply the limits a URDF lacks altogether.
+    let xml = one_joint(r#"type="revolute"><axis xyz="0 0 1"/>"#);
+    let mut options = RobotLoadOptions::default();
+    options.joint_limits.insert(
+        "j".into(),
+        JointLimitOverride {
+            lower: Some(-1.0),
+            upper: Some(2.0),
+            velocity: Some(0.3),
+            effort: Some(1.0),
+        },
+    );
+    let m = RobotModel::from_urdf_str_with(&xml, SRC, "a", "b", &options).expect("overridden");
+    assert_eq!((m.lower_limits()[0], m.upper_limits()[0]), (-1.0, 2.0));
+    assert_eq!(m.velocity_limits()[0], 0.3);
+    assert!(m.load_warnings().is_empty());
+}
+
+fn option_error(options: &RobotLoadOptions) -> UrdfLoadError {
+    RobotModel::from_urdf_file_with(
+        repo_path("crates/vf-core/tests/fixtures/robot/psm_like.urdf"),
+        "base",
+        "tool_tip",
+        options,
+    )
+    .expect_err("must fail")
+}
+
+#[test]
+fn unusable_options_are_errors_naming_the_entry() {
+    let limit = |joint: &str, o: JointLimitOverride| {
+        let mut options = RobotLoadOptions::default();
+        options.joint_limits.insert(joint.into(), o);
+        options
+    };
+    let velocity = |v| JointLimitOverride {
+        velocity: Some(v),
+        ..Default::default()
+    };
+    let cases = [
+        (
+            limit("foo", velocity(1.0)),
+            "foo",
+            None,
+            "no joint of that name",
+        ),
+        (
+            limit("outer_pitch_bottom", velocity(1.0)),
+            "outer_pitch_bottom",
+            None,
+            "mimics 'outer_pitch'",
+        ),
+        (limit("jaw", velocity(1.0)), "jaw", None, "off the path"),
+        (
+            limit("tip_mount", velocity(1.0)),
+            "tip_mount",
+            None,
+            "fixed",
+        ),
+        (
+            limit("outer_yaw", velocity(0.0)),
+            "outer_yaw",
+            Some("velocity"),
+            "> 0",
+        ),
+        (
+            limit("outer_yaw", velocity(f64::INFINITY)),
+            "outer_yaw",
+            Some("velocity"),
+            "finite",
+        ),
+        (
+            limit(
+                "outer_pitch",
+                JointLimitOverride {
+                    lower: Some(0.9),
+                    ..Default::default()
+                },
+            ),
+            "outer_pitch",
+            Some("lower"),
+            "greater than the upper limit 0.8",
+        ),
+        (
+            limit(
+                "outer_roll",
+                JointLimitOverride {
+                    upper: Some(1.0),
+                    ..Default::default()
+                },
+            ),
+            "outer_roll",
+            Some("upper"),
+            "continuous",
+        ),
+    ];
+    for (options, joint, field, reason) in cases {
+        let err = option_error(&options);
+        match &err {
+            UrdfLoadError::BadOption {
+                table: OptionTable::JointLimits,
+                joint: j,
+                field: f,
+                ..
+            } => assert_eq!((j.as_str(), *f), (joint, field), "{err}"),
+            other => panic!("{other:?}"),
+        }
+        let msg = err.to_string();
+        assert!(
+            msg.contains(PSM) && msg.contains(joint) && msg.contains(reason),
+            "{msg}"
+        );
+    }
+    let held = |joint: &str, v: f64| {
+        let mut options = RobotLoadOptions::default();
+        options.off_path_q.insert(joint.into(), v);
+        options
+    };
+    for (options, joint, reason) in [
+        (held("nosuch", 0.0), "nosuch", "no joint of that name"),
+        (held("outer_yaw", 0.0), "outer_yaw", "q[0]"),
+        (
+            held("finger_left_joint", 0.0),
+            "finger_left_joint",
+            "mimics",
+        ),
+        (
+            held("jaw", 1.5),
+            "jaw",
+            "within the joint's limits [0.2, 1.2]",
+        ),
+        (held("jaw", f64::NAN), "jaw", "finite"),
+    ] {
+        let err = option_error(&options);
+        assert!(
+            matches!(&err, UrdfLoadError::BadOption { table: OptionTable::OffPathQ, joint: j, .. } if j == joint),
+            "{err:?}"
+        );
+        let msg = err.to_string();
+        assert!(msg.contains(joint) && msg.contains(reason), "{msg}");
+    }
+}
+
+/// Mimic chains are resolved for every posed joint, off the path too: a cycle and a
+/// missing master are errors naming the joint.
+#[test]
+fn bad_mimics_off_the_path_are_errors() {
+    let tree = |extra: &str| {
+        format!(
+            r#"<robot name="t"><link name="a"/><link name="b"/><link name="x"/><link name="y"/>
+            <joint name="m" type="revolute"><parent link="a"/><child link="b"/>
+              <limit lower="-1" upper="1" velocity="1"/></joint>
+            {extra}</robot>"#
+        )
+    };
+    let cycle = tree(
+        r#"<joint name="p" type="revolute"><parent link="b"/><child link="x"/>
+             <mimic joint="r"/></joint>
+           <joint name="r" type="revolute"><parent link="x"/><child link="y"/>
+             <mimic joint="p" multiplier="-1"/></joint>"#,
+    );
+    let err = load(&cycle, "a", "b");
+    assert!(
+        matches!(&err, UrdfLoadError::BadMimic { joint, .. } if joint == "p"),
+        "{err:?}"
+    );
+    assert_names(&err, &["'p'", "cycle"]);
+    let missing = tree(
+        r#"<joint name="p" type="revolute"><parent link="b"/><child link="x"/>
+             <mimic joint="m"/></joint>
+           <joint name="r" type="revolute"><parent link="x"/><child link="y"/>
+             <mimic joint="ghost"/></joint>"#,
+    );
+    let err = load(&missing, "a", "b");
+    assert!(
+        matches!(&err, UrdfLoadError::BadMimic { joint, master, .. } if joint == "r" && master == "ghost"),
+        "{err:?}"
+    );
+    assert_names(&err, &["'r'", "ghost", "no joint"]);
+    // A floating joint off the path poses its child at the joint origin, with a warning.
+    let floating = tree(
+        r#"<joint name="free" type="floating"><parent link="b"/><child link="x"/>
+             <origin xyz="0 0 0.5"/></joint>"#,
+    );
+    let m = RobotModel::from_urdf_str(&floating, SRC, "a", "b").expect("loads");
+    let ws = KinematicsWorkspace::new(&m);
+    let x = m.link_index("x").expect("posed");
+    assert_eq!(
+        ws.link_pose(x).translation.vector,
+        Vector3::new(0.0, 0.0, 0.5)
+    );
+    assert!(
+        matches!(
+            m.load_warnings(),
+            [RobotLoadWarning::UnusableLimit { .. }, RobotLoadWarning::MultiDofJointAtOrigin { joint, .. }] if joint == "free"
+        ),
+        "{:?}",
+        m.load_warnings()
+    );
 }

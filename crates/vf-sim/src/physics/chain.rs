@@ -234,8 +234,8 @@ impl RobotBodies {
             };
             child_links.push(j.child.link.clone());
         }
-        // Any mimic joint on the path is rejected.
-        for name in names {
+        // Any mimic joint on the path (links 0..=tool) is rejected.
+        for name in &names[..=model.tool_link()] {
             if let Some(j) = joint_by_child(name)
                 && let Some(m) = &j.mimic
             {
