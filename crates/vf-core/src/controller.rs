@@ -298,6 +298,19 @@ pub enum ControllerSetupError {
     /// The robot has more joints than the QP can hold.
     #[error("the robot has {0} joints; the controller supports at most {MAX_DOF}")]
     TooManyJoints(usize),
+    /// A joint of `q` has no positive finite velocity limit (the URDF writes 0 or none,
+    /// and no override gives one): the QP bounds each joint step by `velocity * dt`,
+    /// which needs one. `+inf` (no limit) is refused too: it would leave the joint's
+    /// step unbounded.
+    #[error(
+        "joint '{joint}' has no usable velocity limit (velocity = {value}): the controller bounds every joint step by velocity * dt; give a positive velocity limit in the URDF or as `robot.joint_limits.{joint}.velocity` in the scene"
+    )]
+    NoVelocityLimit {
+        /// The joint's URDF name.
+        joint: String,
+        /// Its velocity limit (rad/s or m/s): 0, `inf` (not given), or not finite.
+        value: f64,
+    },
     /// The Clarabel backend could not be set up.
     #[error("Clarabel: {0}")]
     Clarabel(#[from] crate::qp::ClarabelSetupError),
@@ -352,6 +365,15 @@ impl Controller {
     /// Builds the workspace and the solvers for `scene`.
     pub fn new(scene: &Scene, options: ControllerOptions) -> Result<Self, ControllerSetupError> {
         scene.controller.validate()?;
+        let v_max = scene.robot.velocity_limits();
+        if let Some((i, j)) = (scene.robot.joints().iter().enumerate())
+            .find(|&(i, _)| !(v_max[i].is_finite() && v_max[i] > 0.0))
+        {
+            return Err(ControllerSetupError::NoVelocityLimit {
+                joint: j.name.clone(),
+                value: v_max[i],
+            });
+        }
         let n = scene.robot.dof();
         if n + 1 > MAX_QP_VARS {
             return Err(ControllerSetupError::TooManyJoints(n));

@@ -1,5 +1,6 @@
 //! The scene file as written on disk (TOML), in the file's own length unit.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Point3, Vector3};
@@ -9,7 +10,9 @@ use super::{ControllerSettings, SettingsFieldError, pose_from_rpy};
 use crate::Pose;
 use crate::geometry::PairSearchSettings;
 use crate::path::PathTrackerSettings;
-use crate::robot::{JointVector, MAX_DOF, RobotModel};
+use crate::robot::{
+    JointLimitOverride, JointVector, MAX_DOF, RobotLoadOptions, RobotModel, UrdfLoadError,
+};
 
 /// The length unit a scene file declares for every length in it and in the files it
 /// names.
@@ -74,6 +77,90 @@ pub struct RobotEntry {
     /// Default: all zeros.
     #[serde(default)]
     pub home_q: Vec<f64>,
+    /// Joint limits that replace the URDF's, by URDF joint name
+    /// (`[robot.joint_limits.<joint>]`), in URDF units whatever the scene's `unit`. Each
+    /// must name an independent joint of the base -> tool chain. Use it for URDFs that
+    /// write `velocity="0"` (CAD exports): the controller needs a positive velocity
+    /// limit for every joint.
+    #[serde(default)]
+    pub joint_limits: BTreeMap<String, JointLimitsEntry>,
+    /// Values (URDF units, m or rad) at which independent joints off the base -> tool
+    /// path are held for posing the links behind them (`[robot.off_path_q]`, e.g. a
+    /// gripper's jaw). Joints not listed are held at 0 clamped into their limits.
+    #[serde(default)]
+    pub off_path_q: BTreeMap<String, f64>,
+}
+
+/// `[robot.joint_limits.<joint>]`: fields replacing the URDF's `<limit>` of one joint, in
+/// URDF units (m or rad; m/s or rad/s; N or N·m). Absent fields keep the URDF's value.
+#[derive(Clone, Copy, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointLimitsEntry {
+    /// Lower position limit (not for continuous joints).
+    pub lower: Option<f64>,
+    /// Upper position limit (not for continuous joints).
+    pub upper: Option<f64>,
+    /// Velocity limit, > 0.
+    pub velocity: Option<f64>,
+    /// Effort limit, > 0 (informational).
+    pub effort: Option<f64>,
+}
+
+impl RobotEntry {
+    /// The URDF load options this entry asks for.
+    pub fn load_options(&self) -> RobotLoadOptions {
+        RobotLoadOptions {
+            joint_limits: (self.joint_limits.iter())
+                .map(|(name, e)| {
+                    let o = JointLimitOverride {
+                        lower: e.lower,
+                        upper: e.upper,
+                        velocity: e.velocity,
+                        effort: e.effort,
+                    };
+                    (name.clone(), o)
+                })
+                .collect(),
+            off_path_q: self.off_path_q.clone(),
+        }
+    }
+}
+
+/// A TOML key as a file would write it: bare if it can be, else quoted.
+fn toml_key(name: &str) -> String {
+    let bare = !name.is_empty()
+        && (name.chars()).all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if bare {
+        name.to_owned()
+    } else {
+        format!("{name:?}")
+    }
+}
+
+/// A URDF load error as a scene error: an unusable `[robot.joint_limits]` or
+/// `[robot.off_path_q]` entry names its key in the file; anything else is the URDF's.
+pub(super) fn robot_error(error: UrdfLoadError) -> Result<SettingsFieldError, UrdfLoadError> {
+    match error {
+        UrdfLoadError::BadOption {
+            file,
+            table,
+            joint,
+            field,
+            value,
+            reason,
+        } => {
+            let mut key = format!("robot.{}.{}", table.scene_key(), toml_key(&joint));
+            if let Some(f) = field {
+                key = format!("{key}.{f}");
+            }
+            Ok(SettingsFieldError::new(
+                key,
+                value,
+                format!("{reason} ({file})"),
+            ))
+        }
+        other => Err(other),
+    }
 }
 
 /// `[tool]`: the tool as capsules in the tool frame.

@@ -10,8 +10,9 @@
 //!
 //! The file declares its length unit once (`unit = "mm"` or `unit = "m"`); every length
 //! in the file *and in the mesh and path files it names* is in that unit. Angles are in
-//! degrees where the key ends in `_deg`. Joint values (`robot.home_q`) are in the URDF's
-//! own units (metres for prismatic joints, radians for revolute ones). After loading,
+//! degrees where the key ends in `_deg`. Joint values and limits (`robot.home_q`,
+//! `robot.off_path_q`, `robot.joint_limits`) are in the URDF's own units (metres for
+//! prismatic joints, radians for revolute ones, per second for velocities). After loading,
 //! everything is SI and in the robot frame, except `Scene::path_points_ct` and the
 //! fiducials, which keep the CT frame (converted to metres).
 //!
@@ -49,8 +50,9 @@ use crate::registration::{self, RegistrationError, RigidRegistration};
 use crate::robot::{JointVector, RobotModel, UrdfLoadError};
 
 pub use file::{
-    AnatomyEntry, CapsuleEntry, ControllerEntry, FiducialsEntry, LengthUnit, PairsEntry, PathEntry,
-    RegistrationEntry, RobotEntry, SceneFile, ToolEntry, TrackerEntry, TransformEntry,
+    AnatomyEntry, CapsuleEntry, ControllerEntry, FiducialsEntry, JointLimitsEntry, LengthUnit,
+    PairsEntry, PathEntry, RegistrationEntry, RobotEntry, SceneFile, ToolEntry, TrackerEntry,
+    TransformEntry,
 };
 pub use poses::{EntryPose, EntryPoseOptions, entry_pose};
 pub use sweep::{MAX_SWEEP_MESHES, SweepError, SweepOptions, SweepStep, sweep_path};
@@ -422,11 +424,19 @@ impl Scene {
 
         // Robot.
         let urdf = resolve("robot.urdf", &file.robot.urdf)?;
-        let robot = RobotModel::from_urdf_file(&urdf, &file.robot.base_link, &file.robot.tool_link)
-            .map_err(|source| SceneLoadError::Robot {
+        let robot = RobotModel::from_urdf_file_with(
+            &urdf,
+            &file.robot.base_link,
+            &file.robot.tool_link,
+            &file.robot.load_options(),
+        )
+        .map_err(|e| match file::robot_error(e) {
+            Ok(error) => field_err(error),
+            Err(source) => SceneLoadError::Robot {
                 scene: scene_path.clone(),
                 source: Box::new(source),
-            })?;
+            },
+        })?;
         let home_q = file::joint_vector(&file.robot.home_q, &robot).map_err(field_err)?;
 
         // Tool.

@@ -6,11 +6,13 @@ use std::path::PathBuf;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use vf_core::controller::{Controller, ControllerOptions, ControllerSetupError};
 use vf_core::robot::{
     JointKind, JointLimitOverride, JointVector, KinematicsError, KinematicsWorkspace, LimitField,
     MAX_DOF, OptionTable, PointJacobian, RobotLoadOptions, RobotLoadWarning, RobotModel,
     TipJacobian, UrdfLoadError,
 };
+use vf_core::scene::{JointLimitsEntry, Scene, SceneFile, SceneLoadError};
 
 fn repo_path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -1187,4 +1189,126 @@ fn bad_mimics_off_the_path_are_errors() {
         "{:?}",
         m.load_warnings()
     );
+}
+
+// -------------------------------------------- the scene's overrides and the controller
+
+/// The bundled scene with its robot replaced by the PSM-like test robot.
+fn psm_scene_file() -> SceneFile {
+    let text = std::fs::read_to_string(crate::bundled_scene()).expect("bundled scene");
+    let mut file: SceneFile = toml::from_str(&text).expect("bundled scene parses");
+    file.robot.urdf = repo_path("crates/vf-core/tests/fixtures/robot/psm_like.urdf");
+    file.robot.base_link = "base".into();
+    file.robot.tool_link = "tool_tip".into();
+    file.robot.home_q.clear();
+    file
+}
+
+fn velocity_entry(v: f64) -> JointLimitsEntry {
+    JointLimitsEntry {
+        velocity: Some(v),
+        ..Default::default()
+    }
+}
+
+/// The URDF with zero velocities loads in a scene with warnings naming each joint; the
+/// controller refuses it, naming the first joint without a usable limit, until the
+/// scene gives every one.
+#[test]
+fn zero_velocity_robot_needs_scene_overrides_for_the_controller() {
+    let source = crate::bundled_scene();
+    let scene = Scene::from_file(psm_scene_file(), &source).expect("scene loads");
+    let warned: Vec<&str> = (scene.robot.load_warnings().iter())
+        .filter(|w| {
+            matches!(
+                w,
+                RobotLoadWarning::UnusableLimit {
+                    field: LimitField::Velocity,
+                    ..
+                }
+            )
+        })
+        .map(|w| w.joint())
+        .collect();
+    assert_eq!(warned, ["outer_yaw", "outer_insertion", "outer_roll"]);
+    let expect_refused = |scene: &Scene, joint: &str| {
+        let err = Controller::new(scene, ControllerOptions::default()).expect_err("refused");
+        assert!(
+            matches!(&err, ControllerSetupError::NoVelocityLimit { joint: j, .. } if j == joint),
+            "{err:?}"
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.contains(&format!("robot.joint_limits.{joint}.velocity")),
+            "{msg}"
+        );
+    };
+    expect_refused(&scene, "outer_yaw");
+
+    let mut file = psm_scene_file();
+    for (joint, v) in [("outer_yaw", 0.4), ("outer_insertion", 0.03)] {
+        file.robot
+            .joint_limits
+            .insert(joint.into(), velocity_entry(v));
+    }
+    let scene = Scene::from_file(file.clone(), &source).expect("scene loads");
+    // `+inf` (no limit given) is not usable either.
+    expect_refused(&scene, "outer_roll");
+
+    file.robot
+        .joint_limits
+        .insert("outer_roll".into(), velocity_entry(1.2));
+    let scene = Scene::from_file(file, &source).expect("scene loads");
+    let v = scene.robot.velocity_limits();
+    assert_eq!([v[0], v[2], v[3]], [0.4, 0.03, 1.2]);
+    assert!((scene.robot.load_warnings().iter()).all(|w| !matches!(
+        w,
+        RobotLoadWarning::UnusableLimit {
+            field: LimitField::Velocity,
+            ..
+        }
+    )));
+    Controller::new(&scene, ControllerOptions::default()).expect("controller accepts it");
+}
+
+/// The tables as written in a scene file; an entry that cannot be used names its key.
+#[test]
+fn scene_joint_limit_and_off_path_tables() {
+    let text = std::fs::read_to_string(crate::bundled_scene()).expect("bundled scene");
+    let (head, tail) = text.split_at(text.find("[[tool.capsules]]").expect("tool section"));
+    let with = |tables: &str| -> Result<Scene, SceneLoadError> {
+        let file: SceneFile =
+            toml::from_str(&format!("{head}{tables}\n{tail}")).expect("variant parses");
+        Scene::from_file(file, &crate::bundled_scene())
+    };
+    let scene = with("[robot.joint_limits.stage_x]\nvelocity = 0.01\nlower = -0.04\n")
+        .expect("override loads");
+    assert_eq!(scene.robot.velocity_limits()[0], 0.01);
+    assert_eq!(scene.robot.lower_limits()[0], -0.04);
+    for (tables, key) in [
+        (
+            "[robot.joint_limits.foo]\nvelocity = 1.0\n",
+            "`robot.joint_limits.foo`",
+        ),
+        (
+            "[robot.joint_limits.\"a.b\"]\nvelocity = 1.0\n",
+            "`robot.joint_limits.\"a.b\"`",
+        ),
+        (
+            "[robot.joint_limits.stage_x]\nvelocity = -1.0\n",
+            "`robot.joint_limits.stage_x.velocity`",
+        ),
+        (
+            "[robot.off_path_q]\nnosuch = 0.1\n",
+            "`robot.off_path_q.nosuch`",
+        ),
+    ] {
+        let err = with(tables).expect_err("must fail");
+        assert!(matches!(err, SceneLoadError::Field { .. }), "{err:?}");
+        let msg = err.to_string();
+        assert!(
+            msg.contains(key) && msg.contains("steady_hand_rcm.urdf"),
+            "{msg}"
+        );
+    }
 }
