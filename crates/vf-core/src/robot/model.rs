@@ -257,15 +257,15 @@ impl RobotModel {
 
     /// What the URDF loaded with but a user should know: zero or absent velocity and
     /// effort limits of the joints of `q` (after the overrides), path joints held by an
-    /// off-path master, multi-DOF joints off the path posed at their origin. In URDF
-    /// joint order of discovery; empty for a clean URDF.
+    /// off-path master, multi-DOF joints off the path posed at their origin. The limit
+    /// warnings come first (in `q` order), then the others (in link order); empty for a
+    /// clean URDF.
     pub fn load_warnings(&self) -> &[RobotLoadWarning] {
         &self.warnings
     }
 
     /// The independent joints off the base -> tool path whose values the model fixes
-    /// (they, or mimics of them, move posed links), with those values; in the order the
-    /// model first needed them.
+    /// (they, or mimics of them, move posed links), with those values; in URDF order.
     pub fn held_joints(&self) -> &[HeldJoint] {
         &self.held
     }
