@@ -24,15 +24,29 @@ pub enum MeshBuildError {
         /// How many degenerate triangles were dropped.
         dropped: usize,
     },
-    /// A vertex is NaN or infinite (in the file, or after scaling and transforming).
-    #[error("mesh {name} ({source_name}): vertex {vertex} is not finite")]
+    /// A vertex is NaN or infinite, in the [`RawMesh`] or after scaling and
+    /// transforming. (The file loaders of [`crate::mesh_io`] already refuse non-finite
+    /// coordinates, naming the vertex by its index and line in the file; from a loaded
+    /// file this error means the scale or the placement overflowed.)
+    #[error(
+        "mesh {name} ({source_name}): vertex {vertex} of the raw mesh{} is not finite after scaling and placement: read as ({}, {}, {})",
+        match first_triangle { Some(t) => format!(" (first used by triangle {t})"), None => String::new() },
+        raw_position[0], raw_position[1], raw_position[2]
+    )]
     NonFiniteVertex {
         /// Mesh name.
         name: String,
         /// Origin (file path).
         source_name: String,
-        /// Zero-based vertex index.
+        /// Zero-based index in [`RawMesh::vertices`]: the file's own numbering for OBJ
+        /// and PLY; for STL, whose loader merges repeated vertices, the index among
+        /// the distinct vertices (see `first_triangle`).
         vertex: usize,
+        /// The first raw triangle that uses the vertex, if any: for an STL file, the
+        /// facet index in the file.
+        first_triangle: Option<usize>,
+        /// The vertex as given (file units, file frame).
+        raw_position: [f64; 3],
     },
     /// A triangle refers to a vertex that does not exist.
     #[error(
@@ -176,6 +190,8 @@ impl AnatomyMesh {
                     name: name.to_string(),
                     source_name: source.to_string(),
                     vertex: i,
+                    first_triangle: raw.triangles.iter().position(|t| t.contains(&(i as u32))),
+                    raw_position: *v,
                 });
             }
             vertices.push(p);

@@ -84,12 +84,22 @@ pub enum MeshLoadError {
         path: PathBuf,
     },
     /// A vertex coordinate is NaN or infinite.
-    #[error("mesh file {path}: vertex {vertex} has a non-finite coordinate")]
+    #[error(
+        "mesh file {path}: vertex {vertex} (zero-based, in the file's order) at {location} is not finite: ({}, {}, {})",
+        position[0], position[1], position[2]
+    )]
     NonFiniteVertex {
         /// The file.
         path: PathBuf,
-        /// Zero-based index of the vertex (after STL deduplication).
+        /// Zero-based index of the vertex among the file's vertex records, in the
+        /// file's order: OBJ `v` records, PLY `vertex` elements, STL `vertex` records
+        /// (`3 * facet + corner`, before any de-duplication).
         vertex: usize,
+        /// Where: `"line 12"` (text formats), `"triangle 5, corner 1, byte 1034"`
+        /// (binary STL) or `"byte 1034"` (binary PLY).
+        location: String,
+        /// The coordinates as read.
+        position: [f64; 3],
     },
     /// A face refers to a vertex that does not exist.
     #[error(
@@ -159,22 +169,33 @@ fn parse_xyz<'a>(
     Ok(v)
 }
 
-/// Final checks shared by all formats: at least one triangle, finite vertices.
-/// (Index ranges are checked by each parser, which knows the face numbering.)
+/// `NonFiniteVertex` if `v` (the file's vertex record `vertex`, at `location()`) has a
+/// NaN or infinite coordinate. Each parser checks every vertex as it reads it, where
+/// it knows the file's numbering and the line or byte.
+fn check_finite(
+    source: &str,
+    v: [f64; 3],
+    vertex: usize,
+    location: impl FnOnce() -> String,
+) -> Result<(), MeshLoadError> {
+    if v.iter().all(|c| c.is_finite()) {
+        Ok(())
+    } else {
+        Err(MeshLoadError::NonFiniteVertex {
+            path: PathBuf::from(source),
+            vertex,
+            location: location(),
+            position: v,
+        })
+    }
+}
+
+/// Final check shared by all formats: at least one triangle. (Index ranges and
+/// finiteness are checked by each parser, which knows the file's numbering.)
 fn finish(source: &str, mesh: RawMesh) -> Result<RawMesh, MeshLoadError> {
     if mesh.triangles.is_empty() {
         return Err(MeshLoadError::Empty {
             path: PathBuf::from(source),
-        });
-    }
-    if let Some(vertex) = mesh
-        .vertices
-        .iter()
-        .position(|v| !v.iter().all(|c| c.is_finite()))
-    {
-        return Err(MeshLoadError::NonFiniteVertex {
-            path: PathBuf::from(source),
-            vertex,
         });
     }
     Ok(mesh)

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{MeshLoadError, RawMesh, fan, finish, malformed, parse_xyz};
+use super::{MeshLoadError, RawMesh, check_finite, fan, finish, malformed, parse_xyz};
 
 /// Parses a Wavefront OBJ file: `v x y z [w]` vertices and `f` polygons (fan
 /// triangulated; `v`, `v/vt`, `v//vn`, `v/vt/vn` forms; one-based or negative
@@ -30,6 +30,7 @@ pub fn parse_obj(bytes: &[u8], source: &str) -> Result<RawMesh, MeshLoadError> {
         match tok.next() {
             Some("v") => {
                 let v = parse_xyz(&mut tok, source, &loc)?;
+                check_finite(source, v, mesh.vertices.len(), loc)?;
                 if mesh.vertices.len() >= u32::MAX as usize {
                     return Err(malformed(source, loc(), "too many vertices"));
                 }

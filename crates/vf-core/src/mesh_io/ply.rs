@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{MeshLoadError, RawMesh, fan, finish, malformed};
+use super::{MeshLoadError, RawMesh, check_finite, fan, finish, malformed};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Scalar {
@@ -293,6 +293,7 @@ pub fn parse_ply(bytes: &[u8], source: &str) -> Result<RawMesh, MeshLoadError> {
             continue;
         }
         for _ in 0..el.count {
+            let start = body.pos;
             let mut v = [0.0f64; 3];
             for (k, (_, prop)) in el.properties.iter().enumerate() {
                 match *prop {
@@ -351,6 +352,12 @@ pub fn parse_ply(bytes: &[u8], source: &str) -> Result<RawMesh, MeshLoadError> {
                 }
             }
             if is_vertex {
+                check_finite(source, v, mesh.vertices.len(), || match body.format {
+                    // The line of the record's last value: its own line in the
+                    // one-vertex-per-line layout every writer uses.
+                    Format::Ascii => body.location(),
+                    _ => format!("byte {start}"),
+                })?;
                 mesh.vertices.push(v);
             }
             if is_face {

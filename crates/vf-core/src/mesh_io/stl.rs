@@ -2,7 +2,7 @@
 
 use std::collections::HashMap;
 
-use super::{MeshLoadError, RawMesh, finish, malformed, parse_xyz};
+use super::{MeshLoadError, RawMesh, check_finite, finish, malformed, parse_xyz};
 
 /// Parses an STL file (binary or ASCII, detected from the content; see the module
 /// docs). `source` names the file in errors. Vertices are deduplicated by exact bit
@@ -97,7 +97,14 @@ fn parse_binary(bytes: &[u8], source: &str) -> Result<RawMesh, MeshLoadError> {
         };
         let mut tri = [0u32; 3];
         for (c, slot) in tri.iter_mut().enumerate() {
-            *slot = d.vertex([f(3 * c), f(3 * c + 1), f(3 * c + 2)]);
+            let v = [f(3 * c), f(3 * c + 1), f(3 * c + 2)];
+            check_finite(source, v, 3 * t + c, || {
+                format!(
+                    "triangle {t}, corner {c}, byte {}",
+                    84 + 50 * t + 12 + 12 * c
+                )
+            })?;
+            *slot = d.vertex(v);
         }
         if d.mesh.vertices.len() > u32::MAX as usize {
             return Err(malformed(
@@ -123,6 +130,7 @@ fn parse_ascii(bytes: &[u8], source: &str) -> Result<RawMesh, MeshLoadError> {
     let mut loop_vertices: Option<(usize, Vec<u32>)> = None; // (line of "outer loop", vertices)
     let mut in_solid = false;
     let mut facets = 0usize;
+    let mut vertex_records = 0usize;
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
         let loc = || format!("line {line_no}");
@@ -172,6 +180,8 @@ fn parse_ascii(bytes: &[u8], source: &str) -> Result<RawMesh, MeshLoadError> {
                         "vertex has more than 3 coordinates",
                     ));
                 }
+                check_finite(source, v, vertex_records, loc)?;
+                vertex_records += 1;
                 vs.push(d.vertex(v));
                 if d.mesh.vertices.len() > u32::MAX as usize {
                     return Err(malformed(source, loc(), "too many vertices"));

@@ -296,3 +296,84 @@ fn real_trident_files_load() {
         );
     }
 }
+
+/// Two triangles sharing two vertices, the last vertex NaN: its index among the
+/// file's vertex records differs from its index after STL de-duplication (3).
+fn mesh_with_a_nan_vertex() -> RawMesh {
+    RawMesh {
+        vertices: vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, f64::NAN, 0.0],
+        ],
+        triangles: vec![[0, 1, 2], [0, 2, 3]],
+    }
+}
+
+/// The 1-based line of `bytes` (text) holding the first "NaN".
+fn line_of_nan(bytes: &[u8]) -> usize {
+    let text = std::str::from_utf8(bytes).unwrap();
+    1 + text
+        .lines()
+        .position(|l| l.contains("NaN"))
+        .expect("the writer wrote NaN")
+}
+
+fn non_finite(r: Result<RawMesh, MeshLoadError>) -> (usize, String, [f64; 3]) {
+    match r {
+        Err(MeshLoadError::NonFiniteVertex {
+            vertex,
+            location,
+            position,
+            ..
+        }) => (vertex, location, position),
+        other => panic!("expected NonFiniteVertex, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_nan_vertex_is_named_by_its_index_and_place_in_the_file() {
+    let m = mesh_with_a_nan_vertex();
+
+    // STL: the NaN is the 6th vertex record (facet 1, corner 2), whatever the
+    // de-duplication makes of it.
+    let ascii = write_ascii_stl(&m);
+    let (vertex, location, position) = non_finite(parse_stl(&ascii, "t.stl"));
+    assert_eq!(vertex, 5);
+    assert_eq!(location, format!("line {}", line_of_nan(&ascii)));
+    assert!(position[1].is_nan() && position[0] == 0.0);
+    let binary = write_binary_stl(&m, b"x");
+    let (vertex, location, _) = non_finite(parse_stl(&binary, "t.stl"));
+    assert_eq!(vertex, 5);
+    // 84-byte header, 50 bytes per facet, 12 bytes of normal, 12 bytes per corner.
+    assert_eq!(location, format!("triangle 1, corner 2, byte {}", 84 + 50 + 12 + 24));
+    let e = parse_stl(&binary, "t.stl").unwrap_err().to_string();
+    assert!(e.contains("vertex 5") && e.contains("t.stl"), "{e}");
+
+    // OBJ: the 4th `v` record, on its own line.
+    let obj = write_obj(&m);
+    let (vertex, location, _) = non_finite(parse_obj(&obj, "t.obj"));
+    assert_eq!(vertex, 3);
+    assert_eq!(location, format!("line {}", line_of_nan(&obj)));
+
+    // PLY: the 4th vertex element; ASCII by line, binary by the record's first byte.
+    let ply = write_ply(&m, PlyFmt::Ascii);
+    let (vertex, location, _) = non_finite(parse_ply(&ply, "t.ply"));
+    assert_eq!(vertex, 3);
+    assert_eq!(location, format!("line {}", line_of_nan(&ply)));
+    for fmt in [PlyFmt::Le, PlyFmt::Be] {
+        let b = write_ply(&m, fmt);
+        let header = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let (vertex, location, _) = non_finite(parse_ply(&b, "t.ply"));
+        assert_eq!(vertex, 3, "{fmt:?}");
+        // Each vertex record: x (f64), nx (f32), y (f64), z (f64) = 28 bytes.
+        assert_eq!(location, format!("byte {}", header + 3 * 28), "{fmt:?}");
+    }
+
+    // Infinity is refused the same way.
+    let mut inf = m.clone();
+    inf.vertices[3] = [f64::INFINITY, 0.0, 0.0];
+    let (vertex, _, position) = non_finite(parse_obj(&write_obj(&inf), "t.obj"));
+    assert_eq!((vertex, position[0]), (3, f64::INFINITY));
+}
