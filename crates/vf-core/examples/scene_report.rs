@@ -1,5 +1,6 @@
-//! Loads a scene and prints what a user needs to trust it: the meshes and their BVH
-//! build times, the registration, the path, the clearance of the tool shaft from every
+//! Loads a scene and prints what a user needs to trust it: the load warnings (unusual
+//! values, a spline that strays from its points or comes too close to the anatomy),
+//! the meshes and their BVH build times, the registration, the path, the clearance of the tool shaft from every
 //! mesh along the whole path (tip on the path, shaft through the entry point), and the
 //! per-cycle query times.
 //!
@@ -65,7 +66,19 @@ fn run(path: &str) -> Result<bool, Box<dyn std::error::Error>> {
     let scene = Scene::load(path)?;
     let load = t0.elapsed();
     println!("scene `{}` ({})", scene.name, scene.source.display());
-    println!("  loaded in {:.1} ms", load.as_secs_f64() * 1e3);
+    println!(
+        "  loaded in {:.1} ms (of which {:.1} ms checking the path against its points and the anatomy)",
+        load.as_secs_f64() * 1e3,
+        scene.path_check_time.as_secs_f64() * 1e3
+    );
+    if scene.warnings.is_empty() {
+        println!("  no load warnings");
+    } else {
+        println!("  {} load warnings:", scene.warnings.len());
+        for w in &scene.warnings {
+            println!("    warning: {w}");
+        }
+    }
 
     println!("\nrobot: {} independent joints", scene.robot.dof());
     for (i, j) in scene.robot.joints().iter().enumerate() {

@@ -70,5 +70,5 @@ mod tracker;
 pub use spline::{BSplinePath, DEGREE, MIN_POINTS, PathBuildError};
 pub use tracker::{
     MAX_WINDOW_SAMPLES, MAX_WINDOW_SHIFTS, PathProjection, PathQueryError, PathTracker,
-    PathTrackerSettings,
+    PathTrackerSettings, PathTrackerSettingsError,
 };

@@ -56,36 +56,59 @@ impl Default for PathTrackerSettings {
     }
 }
 
+/// A [`PathTrackerSettings`] field out of range (set-up time).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("path tracker field `{field}` = {value} {requirement}")]
+pub struct PathTrackerSettingsError {
+    /// The field's Rust name (`window_m`, `relock_distance_m`, `window_samples`,
+    /// `max_window_shifts`).
+    pub field: &'static str,
+    /// The rejected value (SI: metres for the `_m` fields).
+    pub value: f64,
+    /// What the field must satisfy, with its unit.
+    pub requirement: String,
+}
+
 impl PathTrackerSettings {
-    /// Checks every field; the error message names the offending field, its value and
-    /// the accepted range.
+    /// Checks every field.
     ///
     /// # Errors
-    /// A message naming the first invalid field.
-    pub fn validate(&self) -> Result<(), String> {
+    /// The first invalid field, its value and the accepted range.
+    pub fn validate(&self) -> Result<(), PathTrackerSettingsError> {
+        let bad = |field, value, requirement: String| {
+            Err(PathTrackerSettingsError {
+                field,
+                value,
+                requirement,
+            })
+        };
         if !(self.window_m.is_finite() && self.window_m > 0.0) {
-            return Err(format!(
-                "path tracker field `window_m` = {} must be finite and > 0 (metres)",
-                self.window_m
-            ));
+            return bad(
+                "window_m",
+                self.window_m,
+                "must be finite and > 0 (metres)".into(),
+            );
         }
         if !(self.relock_distance_m.is_finite() && self.relock_distance_m >= 0.0) {
-            return Err(format!(
-                "path tracker field `relock_distance_m` = {} must be finite and >= 0 (metres)",
-                self.relock_distance_m
-            ));
+            return bad(
+                "relock_distance_m",
+                self.relock_distance_m,
+                "must be finite and >= 0 (metres)".into(),
+            );
         }
         if !(3..=MAX_WINDOW_SAMPLES).contains(&self.window_samples) {
-            return Err(format!(
-                "path tracker field `window_samples` = {} must be in 3..={MAX_WINDOW_SAMPLES}",
-                self.window_samples
-            ));
+            return bad(
+                "window_samples",
+                self.window_samples as f64,
+                format!("must be in 3..={MAX_WINDOW_SAMPLES}"),
+            );
         }
         if self.max_window_shifts > MAX_WINDOW_SHIFTS {
-            return Err(format!(
-                "path tracker field `max_window_shifts` = {} must be in 0..={MAX_WINDOW_SHIFTS}",
-                self.max_window_shifts
-            ));
+            return bad(
+                "max_window_shifts",
+                self.max_window_shifts as f64,
+                format!("must be in 0..={MAX_WINDOW_SHIFTS}"),
+            );
         }
         Ok(())
     }
@@ -509,8 +532,9 @@ mod tests {
             ),
         ];
         for (s, field) in bad {
-            let msg = s.validate().expect_err("invalid settings");
-            assert!(msg.contains(field), "{msg}");
+            let e = s.validate().expect_err("invalid settings");
+            assert_eq!(e.field, field);
+            assert!(e.to_string().contains(field), "{e}");
             assert_eq!(s.sanitised().validate(), Ok(()));
         }
     }

@@ -31,6 +31,14 @@ impl LengthUnit {
             Self::Metre => 1.0,
         }
     }
+
+    /// The unit as written in the file (`"mm"`, `"m"`).
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Self::Millimetre => "mm",
+            Self::Metre => "m",
+        }
+    }
 }
 
 /// A whole scene file. See `assets/scenes/*.toml` for documented examples.
@@ -70,8 +78,9 @@ pub struct RobotEntry {
     pub base_link: String,
     /// Tool link (the tool frame): the bent pointer's tip.
     pub tool_link: String,
-    /// Start configuration in URDF units (m, rad), one value per independent joint.
-    /// Default: all zeros.
+    /// Start configuration in URDF units (m, rad), exactly one value per independent
+    /// joint, within the joint limits. Required: a missing key or `[]` is an error (it
+    /// is not read as zeros, which may be far from the task or outside the limits).
     #[serde(default)]
     pub home_q: Vec<f64>,
 }
@@ -132,26 +141,29 @@ pub struct TransformEntry {
     pub translation: [f64; 3],
 }
 
+/// Largest accepted `|R^T R - I|` (Frobenius) of a rotation given as a matrix.
+pub const ROTATION_ORTHONORMAL_TOLERANCE: f64 = 1e-6;
+
 impl TransformEntry {
-    /// The transform in SI (translation scaled by `unit` metres per file unit).
-    pub fn to_pose(&self, unit: f64) -> Result<Pose, SettingsFieldError> {
-        let t = Vector3::from(self.translation) * unit;
-        if !t.iter().all(|v| v.is_finite()) {
-            return Err(SettingsFieldError::new(
-                "transform.translation",
-                f64::NAN,
+    /// The transform in SI (translation scaled by `unit` metres per file unit). `key`
+    /// is where the transform sits in the file (`registration.transform`,
+    /// `anatomy[2].transform`); errors name `key.translation[i]`, `key.rpy_deg[i]` or
+    /// `key.rotation`, and tell a matrix that is not orthonormal from a reflection
+    /// (orthonormal with determinant -1).
+    pub fn to_pose(&self, unit: f64, key: &str) -> Result<Pose, SettingsFieldError> {
+        let finite = |name: &str, v: &[f64; 3]| match v.iter().position(|x| !x.is_finite()) {
+            Some(i) => Err(SettingsFieldError::new(
+                format!("{key}.{name}[{i}]"),
+                v[i],
                 "must be finite",
-            ));
-        }
+            )),
+            None => Ok(()),
+        };
+        finite("translation", &self.translation)?;
+        let t = Vector3::from(self.translation) * unit;
         match (&self.rpy_deg, &self.rotation) {
             (Some(rpy), None) => {
-                if !rpy.iter().all(|v| v.is_finite()) {
-                    return Err(SettingsFieldError::new(
-                        "transform.rpy_deg",
-                        f64::NAN,
-                        "must be finite",
-                    ));
-                }
+                finite("rpy_deg", rpy)?;
                 Ok(pose_from_rpy(
                     [
                         rpy[0].to_radians(),
@@ -162,25 +174,52 @@ impl TransformEntry {
                 ))
             }
             (None, Some(r)) => {
-                let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
-                let err = (m.transpose() * m - nalgebra::Matrix3::identity()).norm();
-                if err.is_nan() || err >= 1e-6 || m.determinant() < 0.0 {
-                    return Err(SettingsFieldError::new(
-                        "transform.rotation",
-                        err,
-                        "must be orthonormal (|R^T R - I| < 1e-6) with determinant +1",
-                    ));
-                }
-                let rot = nalgebra::Rotation3::from_matrix(&m);
+                let rot = rotation(r, &format!("{key}.rotation"))?;
                 Ok(Pose::from_parts(t.into(), rot.into()))
             }
-            _ => Err(SettingsFieldError::new(
-                "transform",
-                0.0,
+            _ => Err(SettingsFieldError::without_value(
+                key,
                 "give exactly one of `rpy_deg` or `rotation`",
             )),
         }
     }
+}
+
+/// A row-major rotation matrix from the file, checked: finite, orthonormal within
+/// [`ROTATION_ORTHONORMAL_TOLERANCE`], determinant +1 (not a reflection).
+fn rotation(
+    r: &[[f64; 3]; 3],
+    field: &str,
+) -> Result<nalgebra::Rotation3<f64>, SettingsFieldError> {
+    for (i, row) in r.iter().enumerate() {
+        if let Some(j) = row.iter().position(|x| !x.is_finite()) {
+            return Err(SettingsFieldError::new(
+                format!("{field}[{i}][{j}]"),
+                row[j],
+                "must be finite",
+            ));
+        }
+    }
+    let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+    let err = (m.transpose() * m - nalgebra::Matrix3::identity()).norm();
+    let det = m.determinant();
+    if err >= ROTATION_ORTHONORMAL_TOLERANCE {
+        return Err(SettingsFieldError::without_value(
+            field,
+            format!(
+                "not orthonormal: |R^T R - I| = {err:.3e} (must be < {ROTATION_ORTHONORMAL_TOLERANCE:e}; determinant {det:.6}); the rows must be unit length and perpendicular (are they written with enough digits?)"
+            ),
+        ));
+    }
+    if det < 0.0 {
+        return Err(SettingsFieldError::without_value(
+            field,
+            format!(
+                "a reflection, not a rotation: orthonormal but with determinant {det:.6} (must be +1); one axis is mirrored, as when a frame is converted between left- and right-handed conventions"
+            ),
+        ));
+    }
+    Ok(nalgebra::Rotation3::from_matrix(&m))
 }
 
 /// `[registration]`: exactly one of a transform or fiducial pairs.
@@ -226,6 +265,28 @@ pub struct PathEntry {
     pub tracker: TrackerEntry,
 }
 
+/// A settings key as the file writes it: the key, the value (if the file gives one;
+/// unset keys take their defaults) and the value's unit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WrittenValue {
+    /// The key as written in the file (`pairs.sub_segment_length`).
+    pub key: String,
+    /// The value as written, in the file's unit; `None` when the file leaves it unset.
+    pub value: Option<f64>,
+    /// The unit of `value` (`"mm"`, `"mm/s"`; empty when unitless).
+    pub unit: String,
+}
+
+impl WrittenValue {
+    fn new(key: impl Into<String>, value: Option<f64>, unit: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            value,
+            unit: unit.into(),
+        }
+    }
+}
+
 /// `[pairs]`: pair-search settings in the file unit.
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -246,6 +307,25 @@ pub struct PairsEntry {
 }
 
 impl PairsEntry {
+    /// The key (as written in the file), the value as written and its unit of the
+    /// [`PairSearchSettings`] field `rust_field` (as named by
+    /// [`PairSearchSettings::validate`]).
+    pub fn written(&self, rust_field: &str, unit: LengthUnit) -> WrittenValue {
+        let length = |key: &'static str, v: Option<f64>| WrittenValue::new(key, v, unit.symbol());
+        match rust_field {
+            "sub_segment_length_m" => length("pairs.sub_segment_length", self.sub_segment_length),
+            "search_distance_m" => length("pairs.search_distance", self.search_distance),
+            "tolerance_m" => length("pairs.tolerance", self.tolerance),
+            "max_pairs" => {
+                WrittenValue::new("pairs.max_pairs", self.max_pairs.map(|v| v as f64), "")
+            }
+            "relative_tolerance" => {
+                WrittenValue::new("pairs.relative_tolerance", self.relative_tolerance, "")
+            }
+            other => WrittenValue::new(format!("pairs.{other}"), None, ""),
+        }
+    }
+
     /// SI settings; unset fields take [`PairSearchSettings::default`].
     pub fn to_settings(&self, unit: f64) -> PairSearchSettings {
         let mut s = PairSearchSettings::default();
@@ -309,6 +389,33 @@ pub struct ControllerEntry {
 }
 
 impl ControllerEntry {
+    /// The value as written and its unit of the key `key` (`controller.k_d`, as named
+    /// by [`ControllerSettings::validate`]).
+    pub fn written(&self, key: &str, unit: LengthUnit) -> WrittenValue {
+        let u = unit.symbol();
+        let (v, label) = match key.strip_prefix("controller.").unwrap_or(key) {
+            "rate_hz" => (self.rate_hz, "Hz".to_owned()),
+            "admittance_gain" => (self.admittance_gain, format!("{u}/s per N")),
+            "teleop_gain" => (self.teleop_gain, format!("{u}/s")),
+            "k_d" => (self.k_d, String::new()),
+            "k_r" => (self.k_r, String::new()),
+            "tip_direction_eps" => (self.tip_direction_eps, String::new()),
+            "boundary_eps" => (self.boundary_eps, u.to_owned()),
+            "w_tip" => (self.w_tip, String::new()),
+            "w_boundary" => (self.w_boundary, String::new()),
+            "w_joints" => (self.w_joints, String::new()),
+            "w_tip_angular" => (self.w_tip_angular, format!("{u}/rad")),
+            "w_slack" => (self.w_slack, format!("per {u}")),
+            "slack_linear_penalty" => (self.slack_linear_penalty, String::new()),
+            "recovery_speed" => (self.recovery_speed, format!("{u}/s")),
+            "max_force" => (self.max_force, "N".to_owned()),
+            "linearisation_tolerance" => (self.linearisation_tolerance, u.to_owned()),
+            "fault_limit" => (self.fault_limit.map(f64::from), String::new()),
+            _ => (None, String::new()),
+        };
+        WrittenValue::new(key.to_owned(), v, label)
+    }
+
     /// SI settings; unset fields take [`ControllerSettings::default`].
     pub fn to_settings(&self, unit: f64) -> ControllerSettings {
         let mut s = ControllerSettings::default();
@@ -375,14 +482,19 @@ pub(super) fn joint_vector(
 ) -> Result<JointVector, SettingsFieldError> {
     let n = robot.dof();
     let mut q = JointVector::zeros();
-    if v.is_empty() {
-        return Ok(q);
-    }
     if v.len() != n || n > MAX_DOF {
-        return Err(SettingsFieldError::new(
+        let names: Vec<&str> = robot.joints().iter().map(|j| j.name.as_str()).collect();
+        let found = if v.is_empty() {
+            "is missing or empty".to_owned()
+        } else {
+            format!("has {} values", v.len())
+        };
+        return Err(SettingsFieldError::without_value(
             "robot.home_q",
-            v.len() as f64,
-            format!("needs exactly {n} values (one per independent joint)"),
+            format!(
+                "{found}; the chain has {n} independent joints ({}): give exactly one value per joint, in URDF units (m, rad)",
+                names.join(", ")
+            ),
         ));
     }
     for (i, &x) in v.iter().enumerate() {
@@ -399,12 +511,17 @@ pub(super) fn joint_vector(
     Ok(q)
 }
 
+/// The points of a CSV path file (metres) and the 1-based line of each.
+pub(super) type CsvPoints = (Vec<Point3<f64>>, Vec<usize>);
+
 /// Reads a CSV of points (one header line, then three numbers per line, comma
-/// separated; blank lines and lines starting with `#` are skipped), scaled to metres.
-/// The error is `(line, reason)` with a 1-based line number.
-pub(super) fn read_points_csv(path: &Path, unit: f64) -> Result<Vec<Point3<f64>>, (usize, String)> {
+/// separated; blank lines and lines starting with `#` are skipped), scaled to metres,
+/// with the line of each point. The error is `(line, reason)` with a 1-based line
+/// number.
+pub(super) fn read_points_csv(path: &Path, unit: f64) -> Result<CsvPoints, (usize, String)> {
     let text = std::fs::read_to_string(path).map_err(|e| (0, e.to_string()))?;
     let mut out = Vec::new();
+    let mut lines = Vec::new();
     let mut header_seen = false;
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -428,16 +545,17 @@ pub(super) fn read_points_csv(path: &Path, unit: f64) -> Result<Vec<Point3<f64>>
                 .parse()
                 .map_err(|_| (i + 1, format!("column {}: `{f}` is not a number", k + 1)))?;
             if !v.is_finite() {
-                return Err((i + 1, format!("column {}: value is not finite", k + 1)));
+                return Err((i + 1, format!("column {}: value {v} is not finite", k + 1)));
             }
             p[k] = v * unit;
         }
         out.push(Point3::from(p));
+        lines.push(i + 1);
     }
     if out.is_empty() {
         return Err((0, "no points".to_owned()));
     }
-    Ok(out)
+    Ok((out, lines))
 }
 
 /// `[path.tracker]`: path-tracker settings; lengths in the file unit.
@@ -455,6 +573,30 @@ pub struct TrackerEntry {
 }
 
 impl TrackerEntry {
+    /// The key (as written in the file), the value as written and its unit of the
+    /// [`PathTrackerSettings`] field `rust_field` (as named by
+    /// [`PathTrackerSettings::validate`]).
+    pub fn written(&self, rust_field: &str, unit: LengthUnit) -> WrittenValue {
+        let u = unit.symbol();
+        match rust_field {
+            "window_m" => WrittenValue::new("path.tracker.window", self.window, u),
+            "relock_distance_m" => {
+                WrittenValue::new("path.tracker.relock_distance", self.relock_distance, u)
+            }
+            "window_samples" => WrittenValue::new(
+                "path.tracker.window_samples",
+                self.window_samples.map(|v| v as f64),
+                "",
+            ),
+            "max_window_shifts" => WrittenValue::new(
+                "path.tracker.max_window_shifts",
+                self.max_window_shifts.map(|v| v as f64),
+                "",
+            ),
+            other => WrittenValue::new(format!("path.tracker.{other}"), None, ""),
+        }
+    }
+
     /// SI settings; unset fields take [`PathTrackerSettings::default`].
     pub fn to_settings(&self, unit: f64) -> PathTrackerSettings {
         let mut s = PathTrackerSettings::default();

@@ -20,6 +20,65 @@
 //! a relative path; when it is absent, loading fails with
 //! [`SceneLoadError::MissingData`], which tests turn into a printed skip.
 //!
+//! # Validation
+//!
+//! Loading refuses what cannot be right ([`SceneLoadError`]) and reports what is merely
+//! unusual ([`Scene::warnings`], [`SceneWarning`]). Every error and warning names the
+//! key as written in the file (`pairs.sub_segment_length`, `anatomy[1].name`,
+//! `path.file line 5`) and the value as written, in the file's unit
+//! ([`SettingsFieldError`]: `field`, `value`, `unit`); settings whose ranges are checked
+//! in SI are mapped back to their keys, with the SI value added where the check is in
+//! metres.
+//!
+//! * **Lengths against the declared unit** ([`checks`]): tool radii, margins, the
+//!   path's length and the distance from the robot base to the anatomy each have an
+//!   accepted range (outside: an error, such as a 1 m tool radius) and a usual one
+//!   (outside: a warning). The ranges and their reasons are in [`checks`].
+//! * **`robot.home_q`** must have exactly one value per independent joint, within the
+//!   limits; missing or `[]` is an error.
+//! * **Names** of anatomy entries and of tool capsules are unique.
+//! * **Path points**: no two closer than [`PATH_POINT_MIN_SPACING_FRACTION`] of the
+//!   mean spacing of consecutive points, adjacent or not
+//!   ([`SceneLoadError::PathPointsTooClose`], naming both points and the distance).
+//! * **The spline** is warned about where it strays from the straight segment between
+//!   two consecutive points by more than [`PATH_DEVIATION_FRACTION`] of its length, and
+//!   where it passes closer to an anatomy mesh than the mesh's margin plus the radius
+//!   of the tool at its tip. Both are sampled by arc length at most
+//!   [`PATH_CHECK_STEP_M`] apart and err on the side of warning by half a step, so no
+//!   crossing is missed (details in the path checks' documentation on
+//!   [`PATH_CHECK_STEP_M`]). On TRIDENT (200k triangles) they take about 3 ms of a
+//!   load of about 1.5 s (the BVH build); [`Scene::path_check_time`] reports it.
+//! * **Transforms**: finite; a rotation matrix must be orthonormal, and a matrix that
+//!   is orthonormal with determinant -1 is reported as a reflection.
+//! * **Meshes**: a NaN or infinite vertex is named by its index among the file's
+//!   vertex records and its line or byte ([`crate::mesh_io`]).
+//!
+//! Checks run in the order of the file's parts, the path's points before the meshes are
+//! read (a mistake there is reported at once), the spline's checks after.
+//!
+//! # Decisions
+//!
+//! * **`home_q` is required.** A start configuration of zeros is one nobody chose: it
+//!   may be far from the task or outside the limits. The key stays `#[serde(default)]`
+//!   only so that a missing key and `[]` get the same clear message.
+//! * **Bounds for surgical robots in general**, not for one phantom: the usual ranges
+//!   go from microsurgery to abdominal surgery, the accepted ones are what no surgical
+//!   set-up can have. A unit mix-up always fails at the tool radius.
+//! * **Near-duplicate points are errors, the spline's checks warnings.** Two points a
+//!   tenth of the spacing apart are never a design; a spline that bulges or passes
+//!   near the anatomy may be what the user accepts (a deliberately tight approach), so
+//!   the load goes on and says so; `scene_report` prints the warnings.
+//! * **The anatomy criterion is necessary, not sufficient:** the tip on the path must
+//!   keep the margin plus its own radius from each mesh (the distance is unsigned, to
+//!   the surface). The rest of the tool depends on the entry point and the roll;
+//!   [`sweep_path`] checks the whole tool along the path.
+//! * **The checks live in the scene, not in [`BSplinePath::interpolate`]**: the spline
+//!   is a mathematical object used with any points; what counts as a mistake depends
+//!   on a scene's scale.
+//! * **[`SceneWarning`] has a kind, the key, the value and a message**, so that the
+//!   robot model's load warnings can be carried in the same list
+//!   ([`SceneWarningKind::Robot`]).
+//!
 //! # Example
 //!
 //! ```
@@ -27,14 +86,19 @@
 //! let scene = vf_core::scene::Scene::load(scene_file).expect("bundled scene loads");
 //! assert_eq!(scene.robot.dof(), 7);
 //! assert!(scene.path.length_m() > 0.03);
+//! assert!(scene.warnings.is_empty(), "{:?}", scene.warnings);
 //! ```
 
+pub mod checks;
 mod file;
+mod load;
+mod path_checks;
 mod poses;
 mod sweep;
+mod warning;
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -43,17 +107,22 @@ use crate::geometry::{
     AnatomyMesh, MeshBuildError, PairSearchSettings, PairSearchSetupError, PairSearchWorkspace,
     ToolCapsule,
 };
-use crate::mesh_io::{self, MeshLoadError};
+use crate::mesh_io::MeshLoadError;
 use crate::path::{BSplinePath, PathBuildError, PathTrackerSettings};
-use crate::registration::{self, RegistrationError, RigidRegistration};
+use crate::registration::{RegistrationError, RigidRegistration};
 use crate::robot::{JointVector, RobotModel, UrdfLoadError};
 
 pub use file::{
     AnatomyEntry, CapsuleEntry, ControllerEntry, FiducialsEntry, LengthUnit, PairsEntry, PathEntry,
-    RegistrationEntry, RobotEntry, SceneFile, ToolEntry, TrackerEntry, TransformEntry,
+    ROTATION_ORTHONORMAL_TOLERANCE, RegistrationEntry, RobotEntry, SceneFile, ToolEntry,
+    TrackerEntry, TransformEntry, WrittenValue,
+};
+pub use path_checks::{
+    ClosePathPoints, PATH_CHECK_STEP_M, PATH_DEVIATION_FRACTION, PATH_POINT_MIN_SPACING_FRACTION,
 };
 pub use poses::{EntryPose, EntryPoseOptions, entry_pose};
 pub use sweep::{MAX_SWEEP_MESHES, SweepError, SweepOptions, SweepStep, sweep_path};
+pub use warning::{SceneWarning, SceneWarningKind};
 
 /// Settings of the constrained controller (paper eq. 3-11), validated at load time.
 ///
@@ -199,7 +268,7 @@ impl ControllerSettings {
         if self.fault_limit == 0 {
             return Err(SettingsFieldError::new(
                 "controller.fault_limit",
-                0.0,
+                f64::from(self.fault_limit),
                 "must be >= 1",
             ));
         }
@@ -208,25 +277,58 @@ impl ControllerSettings {
 }
 
 /// A settings field whose value is out of range.
+///
+/// `Display`: `` field `key` = value unit: reason `` (without `= value` when the
+/// problem is not one number, such as a list of the wrong length).
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("field `{field}` = {value}: {reason}")]
+#[error("field `{field}`{}: {reason}", written(.value, .unit))]
 pub struct SettingsFieldError {
-    /// Dotted name of the field as written in the scene file.
+    /// Dotted name of the field as written in the scene file (`pairs.tolerance`).
     pub field: String,
-    /// The value that was rejected (SI units).
-    pub value: f64,
+    /// The value that was rejected, as written: in the scene file's unit for a scene
+    /// (SI for settings checked outside a scene, such as
+    /// [`ControllerSettings::validate`]); `None` when there is no single value.
+    pub value: Option<f64>,
+    /// Unit of `value` (`"mm"`, `"mm/s"`; empty when unitless or unknown).
+    pub unit: String,
     /// What the field must satisfy.
     pub reason: String,
 }
 
+/// ` = value unit` for the `Display` of [`SettingsFieldError`], empty without a value.
+fn written(value: &Option<f64>, unit: &str) -> String {
+    match value {
+        Some(v) => format!(" = {}", warning::with_unit(*v, unit)),
+        None => String::new(),
+    }
+}
+
 impl SettingsFieldError {
-    /// A new error for `field`.
+    /// A new error for `field` with the rejected value (unitless; see
+    /// [`Self::with_unit`]).
     pub fn new(field: impl Into<String>, value: f64, reason: impl Into<String>) -> Self {
         Self {
             field: field.into(),
-            value,
+            value: Some(value),
+            unit: String::new(),
             reason: reason.into(),
         }
+    }
+
+    /// A new error for `field` when no single value is at fault.
+    pub fn without_value(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            value: None,
+            unit: String::new(),
+            reason: reason.into(),
+        }
+    }
+
+    /// The same error with the value's unit.
+    pub fn with_unit(mut self, unit: impl Into<String>) -> Self {
+        self.unit = unit.into();
+        self
     }
 }
 
@@ -308,6 +410,15 @@ pub enum SceneLoadError {
         /// What was wrong.
         reason: String,
     },
+    /// Two path points coincide or nearly do (closer than
+    /// [`PATH_POINT_MIN_SPACING_FRACTION`] of the mean spacing), adjacent or not.
+    #[error("{scene}: {points}")]
+    PathPointsTooClose {
+        /// The scene file.
+        scene: PathBuf,
+        /// Which points, how far apart, and the limit.
+        points: Box<ClosePathPoints>,
+    },
     /// The path's sample points do not make a spline.
     #[error("{scene}: path: {source}")]
     Path {
@@ -380,6 +491,11 @@ pub struct Scene {
     pub tracker: PathTrackerSettings,
     /// Controller settings, SI.
     pub controller: ControllerSettings,
+    /// What the load found unusual but not impossible, in the order found (see the
+    /// module docs, "Validation").
+    pub warnings: Vec<SceneWarning>,
+    /// Time the load spent checking the spline against its points and the anatomy.
+    pub path_check_time: Duration,
 }
 
 impl Scene {
@@ -400,25 +516,11 @@ impl Scene {
     /// Builds a scene from an already parsed file; `source` is the file's path (relative
     /// data paths are resolved against its folder).
     pub fn from_file(file: SceneFile, source: &Path) -> Result<Self, SceneLoadError> {
-        let scene_path = source.to_owned();
-        let dir = source.parent().unwrap_or(Path::new(".")).to_owned();
-        let field_err = |error: SettingsFieldError| SceneLoadError::Field {
-            path: scene_path.clone(),
-            error,
-        };
-        let unit = file.unit.to_metres();
-        let resolve = |field: &str, rel: &Path| -> Result<PathBuf, SceneLoadError> {
-            let p = dir.join(rel);
-            if p.exists() {
-                Ok(p)
-            } else {
-                Err(SceneLoadError::MissingData {
-                    scene: scene_path.clone(),
-                    field: field.to_owned(),
-                    path: p,
-                })
-            }
-        };
+        let loader = load::Loader::new(source, file.unit);
+        let scene_path = loader.scene.clone();
+        let field_err = |error: SettingsFieldError| loader.field_err(error);
+        let resolve = |field: &str, rel: &Path| loader.resolve(field, rel);
+        let mut warnings = Vec::new();
 
         // Robot.
         let urdf = resolve("robot.urdf", &file.robot.urdf)?;
@@ -429,198 +531,21 @@ impl Scene {
             })?;
         let home_q = file::joint_vector(&file.robot.home_q, &robot).map_err(field_err)?;
 
-        // Tool.
-        if file.tool.capsules.is_empty() {
-            return Err(field_err(SettingsFieldError::new(
-                "tool.capsules",
-                0.0,
-                "at least one capsule is required",
-            )));
-        }
-        let mut tool = Vec::with_capacity(file.tool.capsules.len());
-        let mut tool_names = Vec::with_capacity(file.tool.capsules.len());
-        for (i, c) in file.tool.capsules.iter().enumerate() {
-            let a = file::point(&c.a, unit, &format!("tool.capsules[{i}].a")).map_err(field_err)?;
-            let b = file::point(&c.b, unit, &format!("tool.capsules[{i}].b")).map_err(field_err)?;
-            let radius = c.radius * unit;
-            if !(radius.is_finite() && radius > 0.0) {
-                return Err(field_err(SettingsFieldError::new(
-                    format!("tool.capsules[{i}].radius"),
-                    c.radius,
-                    "must be finite and > 0",
-                )));
-            }
-            if (b - a).norm() <= 0.0 {
-                return Err(field_err(SettingsFieldError::new(
-                    format!("tool.capsules[{i}].b"),
-                    0.0,
-                    "capsule axis has zero length",
-                )));
-            }
-            tool.push(ToolCapsule {
-                a_tool: a,
-                b_tool: b,
-                radius_m: radius,
-            });
-            tool_names.push(c.name.clone());
-        }
-
-        // Registration: T_robot_ct.
-        let mut fiducials_ct = Vec::new();
-        let mut registration = None;
-        let mut fle_rms_m = None;
-        let t_robot_ct = match (&file.registration.transform, &file.registration.fiducials) {
-            (Some(t), None) => t.to_pose(unit).map_err(field_err)?,
-            (None, Some(f)) => {
-                let ct =
-                    file::points(&f.ct, unit, "registration.fiducials.ct").map_err(field_err)?;
-                let rob = file::points(&f.robot, unit, "registration.fiducials.robot")
-                    .map_err(field_err)?;
-                let reg = registration::register_rigid(&ct, &rob).map_err(|source| {
-                    SceneLoadError::Registration {
-                        scene: scene_path.clone(),
-                        source: Box::new(source),
-                    }
-                })?;
-                if let Some(fle) = f.fle_rms {
-                    if !(fle.is_finite() && fle >= 0.0) {
-                        return Err(field_err(SettingsFieldError::new(
-                            "registration.fiducials.fle_rms",
-                            fle,
-                            "must be finite and >= 0",
-                        )));
-                    }
-                    fle_rms_m = Some(fle * unit);
-                }
-                let t = reg.t_to_from;
-                fiducials_ct = ct;
-                registration = Some(reg);
-                t
-            }
-            _ => {
-                return Err(field_err(SettingsFieldError::new(
-                    "registration",
-                    0.0,
-                    "give exactly one of `transform` or `fiducials`",
-                )));
-            }
-        };
-
-        // Anatomy.
-        if file.anatomy.is_empty() {
-            return Err(field_err(SettingsFieldError::new(
-                "anatomy",
-                0.0,
-                "at least one anatomy mesh is required",
-            )));
-        }
-        let mut anatomy = Vec::with_capacity(file.anatomy.len());
-        let mut anatomy_info = Vec::with_capacity(file.anatomy.len());
-        for (i, a) in file.anatomy.iter().enumerate() {
-            let field = format!("anatomy[{i}].file");
-            let mesh_path = resolve(&field, &a.file)?;
-            let margin = a.margin * unit;
-            if !(margin.is_finite() && margin >= 0.0) {
-                return Err(field_err(SettingsFieldError::new(
-                    format!("anatomy[{i}].margin"),
-                    a.margin,
-                    "must be finite and >= 0",
-                )));
-            }
-            let t0 = Instant::now();
-            let raw =
-                mesh_io::load_mesh(&mesh_path).map_err(|source| SceneLoadError::MeshLoad {
-                    scene: scene_path.clone(),
-                    name: a.name.clone(),
-                    source: Box::new(source),
-                })?;
-            let read_time = t0.elapsed();
-            // The mesh file may carry its own placement in the CT frame (for example
-            // TRIDENT meshes moved into another frame); compose it with the registration.
-            let t_ct_file = match &a.transform {
-                Some(t) => t.to_pose(unit).map_err(field_err)?,
-                None => Pose::identity(),
-            };
-            let t_robot_file = t_robot_ct * t_ct_file;
-            let t1 = Instant::now();
-            let mesh = AnatomyMesh::from_raw(
-                &a.name,
-                &mesh_path.display().to_string(),
-                &raw,
-                unit,
-                &t_robot_file,
-                margin,
-            )
-            .map_err(|source| SceneLoadError::MeshBuild {
-                scene: scene_path.clone(),
-                name: a.name.clone(),
-                source: Box::new(source),
-            })?;
-            anatomy_info.push(AnatomyLoadInfo {
-                file: mesh_path,
-                critical: a.critical,
-                read_time,
-                build_time: t1.elapsed(),
-            });
-            anatomy.push(mesh);
-        }
-
-        // Path.
-        let path_points_ct = match (&file.path.points, &file.path.file) {
-            (Some(points), None) => file::points(points, unit, "path.points").map_err(field_err)?,
-            (None, Some(rel)) => {
-                let p = resolve("path.file", rel)?;
-                file::read_points_csv(&p, unit).map_err(|(line, reason)| {
-                    SceneLoadError::PathFile {
-                        scene: scene_path.clone(),
-                        path: p.clone(),
-                        line,
-                        reason,
-                    }
-                })?
-            }
-            _ => {
-                return Err(field_err(SettingsFieldError::new(
-                    "path",
-                    0.0,
-                    "give exactly one of `points` or `file`",
-                )));
-            }
-        };
-        let path_robot: Vec<Point3<f64>> = path_points_ct.iter().map(|p| t_robot_ct * p).collect();
-        let path =
-            BSplinePath::interpolate(&path_robot).map_err(|source| SceneLoadError::Path {
-                scene: scene_path.clone(),
-                source: Box::new(source),
-            })?;
-        let entry_robot = match &file.path.entry {
-            Some(e) => Some(t_robot_ct * file::point(e, unit, "path.entry").map_err(field_err)?),
-            None => None,
-        };
-
-        // Settings (file units -> SI).
-        let pairs = file.pairs.to_settings(unit);
-        // Building a workspace validates the settings and the capsules together.
-        if let Err(e) = PairSearchWorkspace::new(&pairs, &tool, &anatomy) {
-            let field = match &e {
-                PairSearchSetupError::InvalidSetting { field, .. } => format!("pairs.{field}"),
-                PairSearchSetupError::InvalidCapsule { capsule, .. } => {
-                    format!("tool.capsules[{capsule}]")
-                }
-                _ => "pairs".to_owned(),
-            };
-            return Err(field_err(SettingsFieldError::new(
-                field,
-                f64::NAN,
-                e.to_string(),
-            )));
-        }
-        let tracker = file.path.tracker.to_settings(unit);
-        tracker.validate().map_err(|reason| {
-            field_err(SettingsFieldError::new("path.tracker", f64::NAN, reason))
-        })?;
-        let controller = file.controller.to_settings(unit);
-        controller.validate().map_err(field_err)?;
+        let (tool, tool_names) = loader.tool(&file.tool, &mut warnings)?;
+        let placement = loader.registration(&file.registration)?;
+        let points = loader.path_points(&file.path, &mut warnings)?;
+        let (anatomy, anatomy_info) =
+            loader.anatomy(&file.anatomy, &placement.t_robot_ct, &mut warnings)?;
+        loader.base_to_anatomy(&anatomy, &mut warnings)?;
+        let path = loader.path(
+            &file.path,
+            points,
+            &placement.t_robot_ct,
+            &tool,
+            &anatomy,
+            &mut warnings,
+        )?;
+        let (pairs, tracker, controller) = loader.settings(&file, &tool, &anatomy)?;
 
         Ok(Self {
             name: file.name,
@@ -631,16 +556,18 @@ impl Scene {
             tool_names,
             anatomy,
             anatomy_info,
-            t_robot_ct,
-            registration,
-            fiducials_ct,
-            fle_rms_m,
-            path,
-            path_points_ct,
-            entry_robot,
+            t_robot_ct: placement.t_robot_ct,
+            registration: placement.registration,
+            fiducials_ct: placement.fiducials_ct,
+            fle_rms_m: placement.fle_rms_m,
+            path: path.path,
+            path_points_ct: path.points_ct,
+            entry_robot: path.entry_robot,
             pairs,
             tracker,
             controller,
+            warnings,
+            path_check_time: path.check_time,
         })
     }
 

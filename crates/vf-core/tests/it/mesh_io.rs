@@ -347,7 +347,10 @@ fn a_nan_vertex_is_named_by_its_index_and_place_in_the_file() {
     let (vertex, location, _) = non_finite(parse_stl(&binary, "t.stl"));
     assert_eq!(vertex, 5);
     // 84-byte header, 50 bytes per facet, 12 bytes of normal, 12 bytes per corner.
-    assert_eq!(location, format!("triangle 1, corner 2, byte {}", 84 + 50 + 12 + 24));
+    assert_eq!(
+        location,
+        format!("triangle 1, corner 2, byte {}", 84 + 50 + 12 + 24)
+    );
     let e = parse_stl(&binary, "t.stl").unwrap_err().to_string();
     assert!(e.contains("vertex 5") && e.contains("t.stl"), "{e}");
 
