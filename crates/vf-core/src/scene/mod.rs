@@ -46,8 +46,9 @@
 //!   of the tool at its tip. Both are sampled by arc length at most
 //!   [`PATH_CHECK_STEP_M`] apart and err on the side of warning by half a step, so no
 //!   crossing is missed (details in the path checks' documentation on
-//!   [`PATH_CHECK_STEP_M`]). On TRIDENT (200k triangles) they take about 3 ms of a
-//!   load of about 1.5 s (the BVH build); [`Scene::path_check_time`] reports it.
+//!   [`PATH_CHECK_STEP_M`]). On TRIDENT (200k triangles) they take a few
+//!   milliseconds (2.5 to 8 ms in single runs on a shared machine) of a load of 1 to
+//!   2 s, which the BVH build dominates; [`Scene::path_check_time`] reports it.
 //! * **Transforms**: finite; a rotation matrix must be orthonormal, and a matrix that
 //!   is orthonormal with determinant -1 is reported as a reflection.
 //! * **Meshes**: a NaN or infinite vertex is named by its index among the file's
