@@ -200,6 +200,7 @@ fn run(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
                 format!("joint limit: {}", scene.robot.joints()[joint as usize].name)
             }
             Limiter::TipDirectionRelaxed { .. } => "tip direction relaxed".to_owned(),
+            Limiter::Singular => "singular: the tip cannot move that way here".to_owned(),
             Limiter::Hold(h) => format!("hold: {h:?}"),
         };
         let key = match r.limiter {

@@ -31,8 +31,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vf_core::Pose;
 use vf_core::controller::{
-    Controller, ControllerOptions, HoldReason, Limiter, OperatingState, OperatorInput, QpBackend,
-    StepReport,
+    Attempt, Controller, ControllerOptions, HoldReason, Limiter, OperatingState, OperatorInput,
+    QpBackend, StepReport,
 };
 use vf_core::robot::{JointKind, JointVector, KinematicsWorkspace, RobotModel};
 use vf_core::scene::{Scene, SceneFile, SceneLoadError};
@@ -261,7 +261,12 @@ fn check_report(
         Limiter::Hold(_) => assert_eq!(r.dq, JointVector::zeros(), "cycle {k}: hold moved"),
         Limiter::TipDirectionRelaxed { slack_m } => {
             assert!(slack_m > 0.0 && slack_m == r.slack_m, "cycle {k}: {r:?}");
+            assert!(
+                !matches!(r.binding, Limiter::None),
+                "cycle {k}: relaxed by no constraint"
+            );
         }
+        Limiter::Singular => panic!("cycle {k}: a singular configuration"),
         Limiter::Boundary {
             mesh,
             capsule,
@@ -361,6 +366,7 @@ fn limiter_key(l: &Limiter) -> String {
         Limiter::Boundary { mesh, .. } => format!("boundary {mesh}"),
         Limiter::Joint { joint } => format!("joint {joint}"),
         Limiter::TipDirectionRelaxed { .. } => "relaxed".into(),
+        Limiter::Singular => "singular".into(),
         Limiter::Hold(h) => format!("hold {h:?}"),
     }
 }
@@ -814,42 +820,171 @@ fn a_tool_inside_the_margin_only_moves_out() {
 }
 
 #[test]
-fn an_infeasible_step_holds_and_repeated_ones_fault_until_enabled() {
+fn inside_the_margin_with_every_joint_frozen_the_robot_stays_without_faulting() {
     // Inside the margin (the boundary rows demand motion out) with every joint frozen
-    // within 1 nm of its value: no dq meets the rows, even with the slack free.
+    // within 1 nm of its value: no dq meets the recovery demand, even with the slack
+    // free. The first version held `Infeasible` and faulted; now the last attempt
+    // gives the demand up (never further in), so the robot stays and nothing faults.
     let mut scene = penetrating_scene(3e-4);
     let home = scene.home_q;
     with_limits(&mut scene, |i, _, _| (home[i] - 1e-9, home[i] + 1e-9));
     let mut ctl = controller(&scene);
+    let mut oracle = Oracle::new(&scene);
+    let before = oracle.clearance(&scene, &home).min_slack_m;
     let limit = scene.controller.fault_limit as usize;
     let push = OperatorInput::HandsOn {
         force_tool_n: Vector3::new(0.0, 0.0, -2.0),
     };
-    for round in 0..2 {
-        for k in 0..limit {
-            let r = ctl.step(&scene, &home, &push);
-            assert_eq!(
-                r.limiter,
-                Limiter::Hold(HoldReason::Infeasible),
-                "round {round} {k}"
-            );
-            assert_eq!(r.dq, JointVector::zeros());
-            let expect = if k + 1 < limit {
-                OperatingState::Enabled
-            } else {
-                OperatingState::Fault
-            };
-            assert_eq!(r.state, expect, "round {round} step {k}");
-        }
-        for _ in 0..20 {
-            let r = ctl.step(&scene, &home, &push);
-            assert_eq!(r.limiter, Limiter::Hold(HoldReason::Fault));
-            assert_eq!(r.dq, JointVector::zeros());
-            assert_eq!(r.state, OperatingState::Fault);
-        }
-        ctl.enable();
-        assert_eq!(ctl.state(), OperatingState::Enabled);
+    let mut q = home;
+    for k in 0..3 * limit {
+        let r = ctl.step(&scene, &q, &push).clone();
+        assert!(
+            !matches!(r.limiter, Limiter::Hold(_)),
+            "step {k}: {:?}",
+            r.limiter
+        );
+        assert_eq!(r.attempt, Attempt::RecoveryRelaxed, "step {k}");
+        assert_eq!(r.state, OperatingState::Enabled, "step {k}");
+        q += r.dq;
+        assert!(scene.robot.is_within_limits(&q, 1e-15), "step {k}");
+        let after = oracle.clearance(&scene, &q).min_slack_m;
+        assert!(
+            after >= before - 1e-12,
+            "step {k}: further in, {after} < {before}"
+        );
     }
+}
+
+/// The testers' state: a joint 1e-9 beyond its limit and the tool axis inside the
+/// margin, here made a real conflict: moving the joint back (the first version's rows
+/// forced it) pushes the tool further in, and every other joint is frozen, or all but
+/// one that can move the tool out. The first version held `Infeasible` forever. Now the
+/// joint moves back or stays, never further out; the tool moves out or stays, never
+/// further in; nothing holds or faults; and with a free joint both recover.
+#[test]
+fn from_outside_a_joint_limit_while_inside_the_margin_the_robot_can_move() {
+    let depth = 3e-4;
+    let base = penetrating_scene(depth);
+    let home = base.home_q;
+    let t0 = base.path.derivative(0.0, 1).normalize();
+    // The most violated boundary row's coefficients at home.
+    let (coef, push) = {
+        let mut ctl = controller(&base);
+        let mut kin = KinematicsWorkspace::new(&base.robot);
+        base.robot.forward_kinematics(&mut kin, &home).expect("fk");
+        let push = OperatorInput::HandsOn {
+            force_tool_n: kin.tool_pose().rotation.inverse() * t0 * 2.0,
+        };
+        ctl.step(&base, &home, &push);
+        let mut p = ctl.last_problem().clone();
+        let kinds = ctl.last_problem_as(Attempt::Strict, &mut p).to_vec();
+        let k = (0..p.m)
+            .filter(|&k| matches!(kinds[k], vf_core::controller::RowKind::Boundary(_)))
+            .max_by(|&a, &b| p.b[a].total_cmp(&p.b[b]))
+            .expect("a boundary row");
+        assert!(p.b[k] > 0.0, "inside the margin");
+        (p.a[k], push)
+    };
+    let joint = 1;
+    // The out-of-limit side is the one from which moving back pushes the tool in.
+    let moves_out_up = coef[joint] > 0.0;
+    let helper = (0..7)
+        .filter(|&j| j != joint)
+        .max_by(|&a, &b| coef[a].abs().total_cmp(&coef[b].abs()))
+        .unwrap();
+    for free_helper in [false, true] {
+        let mut scene = penetrating_scene(depth);
+        with_limits(&mut scene, |i, lo, hi| {
+            if i == joint {
+                if moves_out_up {
+                    (lo, home[i] - 1e-9)
+                } else {
+                    (home[i] + 1e-9, hi)
+                }
+            } else if free_helper && i == helper {
+                (lo, hi)
+            } else {
+                (home[i] - 1e-9, home[i] + 1e-9)
+            }
+        });
+        let outside = |q: &JointVector| {
+            (scene.robot.lower_limits()[joint] - q[joint])
+                .max(q[joint] - scene.robot.upper_limits()[joint])
+        };
+        let mut ctl = controller(&scene);
+        let mut oracle = Oracle::new(&scene);
+        let mut q = home;
+        let mut slack = oracle.clearance(&scene, &q).min_slack_m;
+        let mut attempts = BTreeMap::new();
+        let mut recovered = None;
+        for k in 0..2000 {
+            let r = ctl.step(&scene, &q, &push).clone();
+            check_report(&scene, &mut oracle, &q, &r, k);
+            assert!(
+                !matches!(r.limiter, Limiter::Hold(_)),
+                "step {k}: {:?}",
+                r.limiter
+            );
+            assert_eq!(r.state, OperatingState::Enabled);
+            *attempts.entry(format!("{:?}", r.attempt)).or_insert(0) += 1;
+            let out_before = outside(&q);
+            q += r.dq;
+            if out_before > 0.0 {
+                assert!(outside(&q) <= out_before + 1e-18, "step {k}: further out");
+            }
+            let s = oracle.clearance(&scene, &q).min_slack_m;
+            if slack < 0.0 {
+                assert!(s >= slack - 1e-12, "step {k}: further in ({s} < {slack})");
+            }
+            slack = s;
+            if recovered.is_none() && outside(&q) <= 0.0 && s >= -MARGIN_TOL_M {
+                recovered = Some(k);
+            }
+        }
+        println!(
+            "helper joint {helper} free: {free_helper}; recovered after {recovered:?} steps; attempts {attempts:?}"
+        );
+        if free_helper {
+            // The free joint moves the tool out, and the joint back in.
+            assert!(recovered.is_some(), "never recovered");
+        } else {
+            // The conflict: only the last attempt is feasible, and the robot stays.
+            assert_eq!(attempts.get("RecoveryRelaxed"), Some(&2000), "{attempts:?}");
+        }
+    }
+}
+
+/// A joint value far outside its range holds with a reason that names the joint.
+#[test]
+fn a_joint_far_outside_its_range_holds_naming_the_joint() {
+    let scene = bundled();
+    let mut ctl = controller(&scene);
+    let push = OperatorInput::HandsOn {
+        force_tool_n: Vector3::new(0.0, 0.0, -2.0),
+    };
+    for (joint, value) in [(0usize, 1e300), (3, -1e300), (6, 40.0)] {
+        let mut q = scene.home_q;
+        q[joint] = value;
+        let r = ctl.step(&scene, &q, &push);
+        match r.limiter {
+            Limiter::Hold(HoldReason::JointOutOfRange {
+                joint: j,
+                value: v,
+                lower,
+                upper,
+            }) => {
+                assert_eq!((j as usize, v), (joint, value));
+                assert_eq!(lower, scene.robot.lower_limits()[joint]);
+                assert_eq!(upper, scene.robot.upper_limits()[joint]);
+            }
+            other => panic!("joint {joint} = {value}: {other:?}"),
+        }
+    }
+    // Slightly outside (less than the range) is recovered from, not refused.
+    let mut q = scene.home_q;
+    q[2] = scene.robot.upper_limits()[2] + 1e-6;
+    let r = ctl.step(&scene, &q, &push);
+    assert!(!matches!(r.limiter, Limiter::Hold(_)), "{:?}", r.limiter);
 }
 
 #[test]

@@ -1200,7 +1200,8 @@ fn psm_scene_file() -> SceneFile {
     file.robot.urdf = repo_path("crates/vf-core/tests/fixtures/robot/psm_like.urdf");
     file.robot.base_link = "base".into();
     file.robot.tool_link = "tool_tip".into();
-    file.robot.home_q.clear();
+    // One value per independent joint (home_q is required), all within the limits.
+    file.robot.home_q = vec![0.0; 5];
     file
 }
 

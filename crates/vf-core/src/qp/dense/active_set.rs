@@ -162,7 +162,7 @@ impl DenseQpSolver {
     ///   Infeasible if either holds; otherwise the row's near-dependence makes the
     ///   verdict undecidable at this precision: [`QpError::Numerical`].
     pub(super) fn dependent_row(
-        &self,
+        &mut self,
         row: usize,
         step: &Step,
         drop_k: Option<usize>,
@@ -185,15 +185,37 @@ impl DenseQpSolver {
         }
         let limit = DISTANCE_LIMIT * self.sigma;
         let reach = step.d2_bound * (self.unconstrained_norm_h + limit);
-        if gap - tol > reach {
-            return Err(QpError::Infeasible);
-        }
         let (violation, _) = self.violation(row);
         let rise = violation / step.d2_bound;
+        if gap - tol > reach {
+            self.record_certificate(Some((row, 1.0)), |s, j| -s.r[j]);
+            return Err(QpError::Infeasible);
+        }
         if self.distance_sq_h(n) + rise * rise > limit * limit {
+            self.record_certificate(Some((row, 1.0)), |s, j| s.u[j].max(0.0));
             return Err(QpError::Infeasible);
         }
         Err(QpError::Numerical)
+    }
+
+    /// Stores the certificate: `extra` and the active rows with `weight(self, j)`.
+    pub(super) fn record_certificate(
+        &mut self,
+        extra: Option<(usize, f64)>,
+        weight: impl Fn(&Self, usize) -> f64,
+    ) {
+        let mut k = 0;
+        if let Some((row, w)) = extra {
+            self.cert_rows[0] = row as u16;
+            self.cert_weights[0] = w;
+            k = 1;
+        }
+        for j in 0..self.q {
+            self.cert_rows[k] = self.act[j] as u16;
+            self.cert_weights[k] = weight(self, j).max(0.0);
+            k += 1;
+        }
+        self.cert_len = k;
     }
 
     /// `‖y − y_u‖²` in the metric of `H̃`: `‖Lᵀ (y − y_u)‖²`.
@@ -283,6 +305,7 @@ impl DenseQpSolver {
         }
         let limit = DISTANCE_LIMIT * self.sigma;
         if rise_sq > limit * limit {
+            self.record_certificate(None, |s, j| s.u[j].max(0.0));
             return Err(QpError::Infeasible);
         }
         Ok(())

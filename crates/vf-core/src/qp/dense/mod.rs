@@ -277,6 +277,10 @@ pub struct DenseQpSolver {
     /// Counts active-set changes in the current solve.
     epoch: u32,
     stats: DenseQpStats,
+    /// The rows and weights of the last infeasibility certificate (scaled rows).
+    cert_rows: [u16; N + 1],
+    cert_weights: [f64; N + 1],
+    cert_len: usize,
 }
 
 impl DenseQpSolver {
@@ -314,6 +318,9 @@ impl DenseQpSolver {
             skip_epoch: [u32::MAX; M],
             epoch: 0,
             stats: DenseQpStats::default(),
+            cert_rows: [0; N + 1],
+            cert_weights: [0.0; N + 1],
+            cert_len: 0,
         }
     }
 
@@ -341,6 +348,19 @@ impl DenseQpSolver {
         self.sigma
     }
 
+    /// When the last solve ended [`QpError::Infeasible`]: the rows of its certificate
+    /// and their non-negative weights on the *scaled* rows (unit length in the scaled
+    /// variables, so the weights compare across rows of different units). A zero row
+    /// `0 ≥ bᵢ > 0` is its own certificate (weight 1); the Farkas certificate weighs the
+    /// violated row 1 and the active rows it depends on `−rⱼ`; the distance bound
+    /// weighs the active rows by their multipliers. Empty after any other outcome.
+    pub fn last_certificate(&self) -> (&[u16], &[f64]) {
+        (
+            &self.cert_rows[..self.cert_len],
+            &self.cert_weights[..self.cert_len],
+        )
+    }
+
     /// The warm-start candidates: the active rows of the last successful solve, in
     /// their order.
     pub fn warm_start_rows(&self) -> &[u16] {
@@ -358,6 +378,7 @@ impl DenseQpSolver {
 
     fn solve_impl(&mut self, p: &QpProblem, out: &mut QpSolution) -> Result<(), QpError> {
         self.stats = DenseQpStats::default();
+        self.cert_len = 0;
         self.load(p)?;
         self.factor(p)?;
         self.set_problem_scale(p.n, p.m);

@@ -63,7 +63,12 @@ impl DenseQpSolver {
             } else {
                 // `0 ≥ bᵢ`, or a row so short that its offset overflows: with `bᵢ > 0`
                 // no finite x satisfies it; otherwise every x does.
-                infeasible |= p.b[i] > 0.0;
+                if p.b[i] > 0.0 && !infeasible {
+                    infeasible = true;
+                    self.cert_rows[0] = i as u16;
+                    self.cert_weights[0] = 1.0;
+                    self.cert_len = 1;
+                }
                 *dst = [0.0; N];
                 self.b[i] = 0.0;
                 self.row_scale[i] = 0.0;
