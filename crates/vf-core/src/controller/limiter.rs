@@ -15,7 +15,7 @@
 //!   without a joint component, the kinematics forced it: [`Limiter::Singular`].
 
 use super::Controller;
-use super::types::{Limiter, RowKind};
+use super::types::{Limiter, MAX_FORCING, RowKind};
 
 impl Controller {
     /// `|D aᵢ|₂` of row `i`, `D = diag(H)^(-1/2)`.
@@ -65,18 +65,26 @@ impl Controller {
         best.1
     }
 
-    /// The boundary or joint row with the largest weight in the dense solver's last
-    /// infeasibility certificate (its weights are on the scaled rows already).
-    pub(super) fn binding_of_certificate(&self) -> Option<usize> {
+    /// The dense solver's last infeasibility certificate, its boundary and joint rows
+    /// heaviest first, into the report (its weights are on the scaled rows already);
+    /// returns the heaviest row.
+    pub(super) fn record_forcing_rows(&mut self) -> Option<usize> {
         let (rows, weights) = self.dense.last_certificate();
-        let mut best: Option<(usize, f64)> = None;
+        let mut picked = [(0usize, 0.0f64); MAX_FORCING];
+        let mut k = 0;
         for (&r, &w) in rows.iter().zip(weights) {
             let r = usize::from(r);
-            if self.row_limiter(r).is_some() && best.is_none_or(|(_, bw)| w > bw) {
-                best = Some((r, w));
+            if k < MAX_FORCING && self.row_limiter(r).is_some() {
+                picked[k] = (r, w);
+                k += 1;
             }
         }
-        best.map(|(r, _)| r)
+        picked[..k].sort_unstable_by(|a, b| b.1.total_cmp(&a.1));
+        for (slot, &(r, _)) in self.report.forcing.iter_mut().zip(&picked[..k]) {
+            *slot = self.rows.kind[r];
+        }
+        self.report.forcing_count = k;
+        (k > 0).then_some(picked[0].0)
     }
 
     /// Fills the limiter, the binding constraint and the slack of the report.
@@ -87,6 +95,7 @@ impl Controller {
         let used = relaxed && slack > super::RELAXATION_TOLERANCE * dp_norm;
         if !used {
             self.report.slack_m = 0.0;
+            self.report.forcing_count = 0;
             self.report.binding = binding;
             self.report.limiter = binding;
             return;

@@ -85,8 +85,8 @@ use std::time::Instant;
 use nalgebra::{Point3, Vector3};
 
 pub use types::{
-    Attempt, ControllerOptions, ControllerSetupError, HoldReason, Limiter, MAX_STEP_PAIRS,
-    OperatingState, OperatorInput, QpBackend, RowKind, StepReport,
+    Attempt, ControllerOptions, ControllerSetupError, HoldReason, Limiter, MAX_FORCING,
+    MAX_STEP_PAIRS, OperatingState, OperatorInput, QpBackend, RowKind, StepReport,
 };
 
 use crate::geometry::{PairSearchError, PairSearchSettings, PairSearchWorkspace, find_pairs};
@@ -102,7 +102,7 @@ use verify::Verified;
 
 /// Re-solves after a true-geometry violation, each adding the pairs the linearisation
 /// missed (step 6).
-pub const GEOMETRY_RETRIES: usize = 3;
+pub const GEOMETRY_RETRIES: usize = 8;
 
 /// Halvings of a step whose true geometry still violates a margin after the retries
 /// (step 6): down to 1/64 of it before the step holds.
@@ -113,7 +113,7 @@ pub const STEP_HALVINGS: usize = 6;
 pub const RELAXATION_TOLERANCE: f64 = 1e-6;
 
 /// Most boundary rows the retries of one step add.
-const MAX_RETRY_ROWS: usize = 12;
+const MAX_RETRY_ROWS: usize = 16;
 
 /// Rows the controller can need: tip direction, pairs, 2 per joint, 2 slack rows, and
 /// the rows the geometry retries add.
@@ -155,6 +155,8 @@ pub struct Controller {
     relaxation_cause: Option<usize>,
     /// Rows added by the geometry retries in this step.
     retry_rows: usize,
+    /// Geometry retries allowed per step ([`GEOMETRY_RETRIES`] by default).
+    geometry_retries: usize,
 }
 
 impl std::fmt::Debug for Controller {
@@ -170,6 +172,12 @@ impl Controller {
     /// Builds the workspace and the solvers for `scene`.
     pub fn new(scene: &Scene, options: ControllerOptions) -> Result<Self, ControllerSetupError> {
         scene.controller.validate()?;
+        if scene.controller.linearisation_tolerance <= scene.pairs.tolerance_m {
+            return Err(ControllerSetupError::ToleranceBelowPairs {
+                linearisation_m: scene.controller.linearisation_tolerance,
+                pairs_m: scene.pairs.tolerance_m,
+            });
+        }
         let v_max = scene.robot.velocity_limits();
         if let Some((i, j)) = (scene.robot.joints().iter().enumerate())
             .find(|&(i, _)| !(v_max[i].is_finite() && v_max[i] > 0.0))
@@ -216,7 +224,14 @@ impl Controller {
             faults: 0,
             relaxation_cause: None,
             retry_rows: 0,
+            geometry_retries: GEOMETRY_RETRIES,
         })
+    }
+
+    /// Sets how many geometry retries a step may make (default [`GEOMETRY_RETRIES`]);
+    /// with fewer, more steps are shortened instead (step 6). For tests and tuning.
+    pub fn set_geometry_retries(&mut self, retries: usize) {
+        self.geometry_retries = retries;
     }
 
     /// The operating state.
@@ -368,7 +383,9 @@ impl Controller {
         }
         if scene.controller != self.settings {
             // Validating allocates only when the new settings are invalid.
-            if scene.controller.validate().is_err() {
+            if scene.controller.validate().is_err()
+                || scene.controller.linearisation_tolerance <= scene.pairs.tolerance_m
+            {
                 return Err(HoldReason::InvalidSettings);
             }
             self.settings = scene.controller;
@@ -504,7 +521,7 @@ impl Controller {
                 Ok(backend) => self.report.solver = Some(backend),
                 Err(QpError::Infeasible) => {
                     if attempt == Attempt::Strict && self.relaxation_cause.is_none() {
-                        self.relaxation_cause = self.binding_of_certificate();
+                        self.relaxation_cause = self.record_forcing_rows();
                     }
                     attempt = match attempt {
                         Attempt::Strict => Attempt::SlackFree,
@@ -523,7 +540,10 @@ impl Controller {
             }
             match self.verify(scene, q, pose, &dq, worst_before, retries)? {
                 Verified::Accept { scale } => return Ok((dq, scale)),
-                Verified::Retry => retries += 1,
+                Verified::Retry => {
+                    retries += 1;
+                    self.report.retries = retries;
+                }
             }
         }
     }

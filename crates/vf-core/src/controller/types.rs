@@ -10,6 +10,9 @@ use crate::robot::{JointVector, MAX_DOF};
 /// Most contact pairs a step reports (and constrains).
 pub const MAX_STEP_PAIRS: usize = 64;
 
+/// Most rows of an infeasibility certificate a step reports.
+pub const MAX_FORCING: usize = crate::qp::MAX_QP_VARS + 1;
+
 /// The operator's input for one cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum OperatorInput {
@@ -215,6 +218,16 @@ pub struct StepReport {
     pub binding: Limiter,
     /// The QP that produced `dq` ([`Attempt::Strict`] when none ran).
     pub attempt: Attempt,
+    /// When the strict problem was infeasible: the boundary and joint rows of its
+    /// infeasibility certificate (the dense backend's), heaviest first (first
+    /// `forcing_count`). Together with the tip-direction row and `s = 0` they admit no
+    /// `dq`: these constraints forced the relaxation.
+    pub forcing: [RowKind; MAX_FORCING],
+    /// Number of [`StepReport::forcing`] rows.
+    pub forcing_count: usize,
+    /// Geometry retries of this step (step 6: solves again with rows for the pairs the
+    /// linearisation missed).
+    pub retries: usize,
     /// The fraction of the QP's step that was commanded: 1, or less when the true
     /// geometry at the full step still violated a margin after the geometry retries
     /// and a shortened step did not (`dq` is then that fraction of the QP's step).
@@ -273,6 +286,9 @@ impl StepReport {
             limiter: Limiter::None,
             binding: Limiter::None,
             attempt: Attempt::Strict,
+            forcing: [RowKind::SlackLower; MAX_FORCING],
+            forcing_count: 0,
+            retries: 0,
             step_scale: 1.0,
             state: OperatingState::Enabled,
             tip_error_m: f64::NAN,
@@ -297,6 +313,8 @@ impl StepReport {
         self.limiter = Limiter::None;
         self.binding = Limiter::None;
         self.attempt = Attempt::Strict;
+        self.forcing_count = 0;
+        self.retries = 0;
         self.step_scale = 1.0;
         self.tip_error_m = f64::NAN;
         self.path = None;
@@ -313,6 +331,12 @@ impl StepReport {
     /// The pairs of this step.
     pub fn pairs(&self) -> &[ContactPair] {
         &self.pairs[..self.pair_count]
+    }
+
+    /// The rows that forced the relaxation of the tip direction (see
+    /// [`StepReport::forcing`]).
+    pub fn forcing_rows(&self) -> &[RowKind] {
+        &self.forcing[..self.forcing_count]
     }
 }
 
@@ -343,6 +367,19 @@ pub enum ControllerSetupError {
         joint: String,
         /// Its velocity limit (rad/s or m/s): 0, `inf` (not given), or not finite.
         value: f64,
+    },
+    /// `controller.linearisation_tolerance` is not above `pairs.tolerance`: the check
+    /// of every step compares slacks that the pair search certifies only to its
+    /// tolerance, so a smaller linearisation tolerance would reject steps for the
+    /// certificate's slack alone.
+    #[error(
+        "controller.linearisation_tolerance = {linearisation_m} m must exceed pairs.tolerance = {pairs_m} m (the step check compares slacks certified to the pair tolerance)"
+    )]
+    ToleranceBelowPairs {
+        /// The linearisation tolerance, m.
+        linearisation_m: f64,
+        /// The pair search's absolute tolerance, m.
+        pairs_m: f64,
     },
     /// The Clarabel backend could not be set up.
     #[error("Clarabel: {0}")]

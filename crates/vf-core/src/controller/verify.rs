@@ -4,7 +4,7 @@
 
 use super::problem::{boundary_rhs, required_axis_change};
 use super::types::{HoldReason, MAX_STEP_PAIRS, RowKind};
-use super::{Controller, GEOMETRY_RETRIES, MAX_RETRY_ROWS, STEP_HALVINGS};
+use super::{Controller, MAX_RETRY_ROWS, STEP_HALVINGS};
 use crate::Pose;
 use crate::geometry::{ContactPair, find_pairs};
 use crate::qp::MAX_QP_VARS;
@@ -13,6 +13,13 @@ use crate::scene::Scene;
 
 /// Relative tolerance of the linearised check (the solver's rows, in their units).
 const LINEARISED_TOLERANCE: f64 = 1e-6;
+
+/// What "never further in" allows for rounding, m: the pair search's distances at two
+/// poses differ by rounding (1e-18..1e-15 m for robot-frame coordinates of 0.1 m) even
+/// when the tool does not move toward the surface; 0.1 nm is far above that and, as a
+/// ratchet, at most 0.1 mm per million steps inside a margin (each step also demands
+/// motion out).
+const ROUNDING_M: f64 = 1e-13;
 
 /// The worst pair after a step, on the true geometry.
 #[derive(Clone, Copy, Debug)]
@@ -88,18 +95,22 @@ impl Controller {
     }
 
     /// The verification of the solution `dq`: accepted if the true geometry allows it;
-    /// otherwise (up to [`GEOMETRY_RETRIES`] times) the pairs inside their margin after
+    /// otherwise (up to [`GEOMETRY_RETRIES`](super::GEOMETRY_RETRIES) times by default) the pairs inside their margin after
     /// the step are added as rows linearised at `q` and the problem is solved again;
     /// when the retries are used up, the largest `2^-k` of the step
     /// (`k ≤ STEP_HALVINGS`) that the true geometry allows is commanded.
     ///
-    /// From outside the margin the linearisation error may take the tool at most
-    /// `linearisation_tolerance` into it; a tool already inside may not go further in.
-    /// (Allowing the tolerance below `min(worst_before, 0)` on every step let the slack
-    /// ratchet down by up to the tolerance per step, e.g. while the constraints
-    /// chattered between two triangles of a crease.) Every shortened step meets the
-    /// relaxed rows (never further out, never further in): they hold at `dq = 0` and at
-    /// `dq`, hence at every fraction of it.
+    /// The true slack after the step may be as low as `−linearisation_tolerance` (the
+    /// linearisation's second-order error), never lower; a tool that is already lower
+    /// (a start inside the margin) may not go further in (beyond [`ROUNDING_M`]). So
+    /// `−linearisation_tolerance` is a floor the slack cannot ratchet below. (Allowing
+    /// the tolerance below `min(worst_before, 0)` on every step let the slack ratchet
+    /// down by up to the tolerance per step, e.g. while the constraints chattered
+    /// between two triangles of a crease. Demanding "never further in" exactly as soon
+    /// as the slack was below zero held a tool 0.2 nm inside its margin that slid
+    /// along a curved wall: its second-order loss exceeded the recovery asked.) Every
+    /// shortened step meets the relaxed rows (never further out, never further in):
+    /// they hold at `dq = 0` and at `dq`, hence at every fraction of it.
     pub(super) fn verify(
         &mut self,
         scene: &Scene,
@@ -110,17 +121,13 @@ impl Controller {
         retries: usize,
     ) -> Result<Verified, HoldReason> {
         self.check_linearised()?;
-        let allowed = if worst_before_m < 0.0 {
-            worst_before_m
-        } else {
-            -self.settings.linearisation_tolerance
-        };
+        let allowed = (worst_before_m - ROUNDING_M).min(-self.settings.linearisation_tolerance);
         let after = self.true_geometry_after(scene, q, dq)?;
         self.report.min_slack_after_m = after.min_slack_m;
         if after.min_slack_m >= allowed {
             return Ok(Verified::Accept { scale: 1.0 });
         }
-        if retries < GEOMETRY_RETRIES && self.add_retry_rows(scene, pose)? > 0 {
+        if retries < self.geometry_retries && self.add_retry_rows(scene, pose)? > 0 {
             return Ok(Verified::Retry);
         }
         let violation = HoldReason::TrueViolation {

@@ -348,6 +348,8 @@ struct Stats {
     q_trace: Vec<JointVector>,
     slack_trace: Vec<f64>,
     last_limiter: Option<Limiter>,
+    /// Steps commanded shortened (`step_scale < 1`).
+    shortened: usize,
 }
 
 impl Stats {
@@ -413,8 +415,8 @@ fn run(
         clearance = oracle.clearance(scene, &q);
         assert!(
             clearance.min_slack_m >= slack_floor_m,
-            "cycle {k}: true slack {:.6} mm below the margin ({:?})",
-            clearance.min_slack_m * 1e3,
+            "cycle {k}: true slack {:.6e} m below the margin ({:?})",
+            clearance.min_slack_m,
             r.limiter
         );
         for (mi, c) in clearance.min_clearance_m.iter().enumerate() {
@@ -438,6 +440,7 @@ fn run(
         }
         st.max_progress = st.max_progress.max(progress);
         *st.limiters.entry(limiter_key(&r.limiter)).or_default() += 1;
+        st.shortened += usize::from(r.step_scale < 1.0);
         st.cycles = k + 1;
         st.q_trace.push(q);
         st.slack_trace.push(clearance.min_slack_m);
@@ -1266,4 +1269,91 @@ fn a_joint_outside_its_limits_only_moves_back() {
     let steps = (0.5e-3 / v_dt).ceil() as usize;
     println!("outside the limits: inside after {inside_at:?} steps (expected {steps})");
     assert_eq!(inside_at, Some(steps - 1));
+}
+
+/// A state found by the adversarial soak (TRIDENT, `k_r = 1`, a 7.6 N push): the tip
+/// capsule slides over a faceted bump of the bone, and each geometry retry finds the
+/// next triangle (three in a row; the first version's two retries left the step 2.8 µm
+/// inside the margin and held, and the operator pushing on, faulted). Now the step is
+/// verified on the true geometry, after more retries or shortened, and never holds.
+#[test]
+fn a_faceted_bump_that_the_retries_cannot_settle_does_not_hold() {
+    let Some(mut scene) = load(TRIDENT) else {
+        return;
+    };
+    scene.controller.k_r = 1.0;
+    let qv = [
+        -0.023318136479462435,
+        0.00038288990779224353,
+        -0.009782912646000858,
+        0.19914800312450107,
+        -0.4376652831276429,
+        -0.014864431096370737,
+        -0.0645029948414804,
+    ];
+    let mut q = JointVector::zeros();
+    for (i, v) in qv.iter().enumerate() {
+        q[i] = *v;
+    }
+    let f = Vector3::new(-2.2960027705556296, -7.255176081361606, 7.38584644774979);
+    let mut ctl = controller(&scene);
+    let mut oracle = Oracle::new(&scene);
+    for k in 0..200 {
+        let r = ctl
+            .step(&scene, &q, &OperatorInput::HandsOn { force_tool_n: f })
+            .clone();
+        if k == 0 {
+            println!(
+                "first step: retries {}, step scale {}, limiter {:?}",
+                r.retries, r.step_scale, r.limiter
+            );
+            assert!(r.retries > 0, "the state needs the geometry retries");
+        }
+        assert!(
+            !matches!(r.limiter, Limiter::Hold(_)),
+            "step {k}: {:?}",
+            r.limiter
+        );
+        check_report(&scene, &mut oracle, &q, &r, k);
+        q += r.dq;
+        let c = oracle.clearance(&scene, &q);
+        assert!(
+            c.min_slack_m >= -MARGIN_TOL_M,
+            "step {k}: slack {}",
+            c.min_slack_m
+        );
+    }
+}
+
+/// With a linearisation tolerance of 0.1 nm (no boundary epsilon, exact pairs) the true
+/// geometry at the full step often misses it: the second-order error of a 20 µm step
+/// along a curved wall (the tool rotates) is about 1 nm, which no retry can remove (the
+/// rows are already there). Such steps are shortened (an eighth of the step has 1/64 of
+/// the error), never held, and the true slack stays within the tolerance.
+#[test]
+fn steps_the_linearisation_cannot_verify_are_shortened_not_held() {
+    let mut scene = bundled();
+    scene.controller.k_r = 1.0;
+    scene.controller.linearisation_tolerance = 1e-10;
+    scene.controller.boundary_eps = 0.0;
+    // Exact pairs: the check compares slacks, each certified to the pair search's
+    // tolerance, which must stay below the linearisation tolerance.
+    scene.pairs.tolerance_m = 0.0;
+    scene.pairs.relative_tolerance = 0.0;
+    let mut ctl = controller(&scene);
+    // The oracle (whole axes) and the pair search (sub-segments) agree to about 1 pm.
+    let st = run(
+        &scene,
+        &mut ctl,
+        scene.home_q,
+        3000,
+        false,
+        -1e-10 - 1e-11,
+        |c| c.hands_on(-c.clearance.normal_robot * 10.0 + c.tangent(Vector3::x()) * 2.0),
+    );
+    print_stats("0.1 nm tolerance", &st);
+    println!("  {} steps shortened", st.shortened);
+    assert_eq!(st.count("hold"), 0, "{:?}", st.limiters);
+    assert!(st.min_slack_m < 1e-6, "never reached the wall");
+    assert!(st.shortened > 0, "no step needed shortening");
 }

@@ -13,6 +13,7 @@ mod qp_verdicts;
 mod registration;
 mod robot;
 mod scene;
+mod soak;
 
 use std::path::PathBuf;
 

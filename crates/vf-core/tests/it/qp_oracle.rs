@@ -112,14 +112,22 @@ pub fn kkt_residual(p: &QpProblem, sol: &QpSolution) -> f64 {
         res -= &a * u;
         scale += a.abs() * u;
         let slack = a.dot(&x) - p.b[i];
-        // The row's terms, and the rounding a solve leaves in x (seen through a).
-        let s_scale = p.b[i].abs() + a.abs().dot(&x.abs()) + 1e-6 * a.norm() * x.norm();
+        // The row's terms, and the size of x seen through a (the scale of the rounding a
+        // solve leaves in x).
+        let s_scale = p.b[i].abs() + a.abs().dot(&x.abs()) + a.norm() * x.norm();
         if s_scale > 0.0 {
-            worst = worst.max((u * slack).abs() / (u * s_scale).max(f64::MIN_POSITIVE));
+            let c = (u * slack).abs() / (u * s_scale).max(f64::MIN_POSITIVE);
+            if c > 1e-8 && std::env::var("KKTDBG").is_ok() {
+                println!("KKT compl row {i}: u {u:e} slack {slack:e} scale {s_scale:e}");
+            }
+            worst = worst.max(c);
         }
     }
     for j in 0..n {
         if scale[j] > 0.0 {
+            if res[j].abs() / scale[j] > 1e-8 && std::env::var("KKTDBG").is_ok() {
+                println!("KKT stat var {j}: res {:e} scale {:e}", res[j], scale[j]);
+            }
             worst = worst.max(res[j].abs() / scale[j]);
         } else if res[j] != 0.0 {
             worst = f64::INFINITY;

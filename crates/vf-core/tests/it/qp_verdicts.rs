@@ -447,7 +447,8 @@ fn run_class(class: Class, count: usize, seed: u64) -> Tally {
     tally
 }
 
-/// 3 x 4,000 generated near-degenerate problems, each solved cold and warm.
+/// 3 x 16,000 generated near-degenerate problems, each solved cold and warm (with the
+/// 55,000 closed-loop problems of `soak::soak_50k`, over 100,000 problems).
 #[test]
 fn near_degenerate_problems_get_the_oracles_verdict() {
     let mut any_wrong = Vec::new();
@@ -460,7 +461,7 @@ fn near_degenerate_problems_get_the_oracles_verdict() {
     .into_iter()
     .enumerate()
     {
-        let t = run_class(class, 4000, 0x0DE6_0000 + k as u64);
+        let t = run_class(class, 16_000, 0x0DE6_0000 + k as u64);
         counts.push((class, t.solved, t.infeasible));
         any_wrong.extend(t.wrong);
     }
@@ -469,11 +470,11 @@ fn near_degenerate_problems_get_the_oracles_verdict() {
         match class {
             Class::NearParallelPair | Class::SlackNearZero => {
                 assert!(
-                    solved > 4000 && infeasible > 600,
+                    solved > 16_000 && infeasible > 2_400,
                     "{class:?}: {solved} {infeasible}"
                 );
             }
-            Class::MicroScale => assert!(solved > 7000, "{class:?}: {solved}"),
+            Class::MicroScale => assert!(solved > 28_000, "{class:?}: {solved}"),
         }
     }
     let all = Tally {
