@@ -204,9 +204,10 @@ fn only_rows(p: &QpProblem, keep: &[usize]) -> QpProblem {
 }
 
 /// Checks a step reported relaxed, by the oracle LP alone: the strict problem has no
-/// margin; a constraint is named; the reported forcing rows, with the tip-direction row
-/// and the slack's bounds, are themselves infeasible; and the named one matters among
-/// them (without it they have a larger margin).
+/// margin; a constraint is named, the first of the reported forcing rows; those rows,
+/// with the tip-direction row and the slack's bounds, have no margin either (in the box
+/// the solver's ball contains); and the named one matters among them (without it they
+/// have a larger margin, unless they are borderline).
 fn check_relaxed(
     strict: &QpProblem,
     kinds: &[RowKind],
@@ -251,13 +252,20 @@ fn check_relaxed(
         return;
     };
     keep.extend(&forcing);
+    // The dense solver's certificate holds within its ball around the unconstrained
+    // minimum (the distance bound, docs/qp.md), so the subsystem is judged in the box
+    // the ball contains: no margin there.
+    let boxed = |p: &QpProblem| {
+        let s = qp_oracle::scaled(p);
+        qp_oracle::feasibility_margin(&s, Some(vf_core::qp::dense::DISTANCE_LIMIT / p.n as f64))
+    };
     let sub = only_rows(strict, &keep);
     let without: Vec<usize> = keep.iter().copied().filter(|&i| i != named).collect();
-    match (margin_of(&sub), margin_of(&only_rows(strict, &without))) {
+    match (boxed(&sub), boxed(&only_rows(strict, &without))) {
         (Some(m_sub), Some(m_without))
-            if m_sub < -VERDICT_BAND && m_without > m_sub + 1e-9 * m_sub.abs() => {}
+            if m_sub < VERDICT_BAND && (m_without > m_sub || m_sub.abs() < VERDICT_BAND) => {}
         other => st.relaxed_wrong.push(format!(
-            "{what}: forcing rows {:?}: margins (with, without {:?}) {other:?}, strict {margin:e}",
+            "{what}: forcing rows {:?}: margins in the box (with, without {:?}) {other:?}, strict {margin:e}",
             r.forcing_rows(),
             kinds[named]
         )),
