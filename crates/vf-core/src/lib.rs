@@ -68,6 +68,7 @@
 
 pub mod backend;
 pub mod controller;
+mod generation;
 pub mod geometry;
 pub mod guidance;
 pub mod mesh_io;

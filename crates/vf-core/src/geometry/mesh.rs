@@ -80,6 +80,51 @@ pub enum MeshBuildError {
     },
 }
 
+/// Why a pose is not a usable rigid transform ([`checked_rigid`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum RigidPoseError {
+    /// A component is NaN or infinite: `component` names it (`translation[i]`,
+    /// `rotation.i|j|k|w` for the quaternion).
+    NonFinite { component: &'static str, value: f64 },
+    /// The rotation, as a matrix, has `|R^T R - I|` (Frobenius) = `error` at or above
+    /// [`crate::scene::ROTATION_ORTHONORMAL_TOLERANCE`] (a quaternion far from unit
+    /// length, which would scale as well as rotate).
+    NotOrthonormal { error: f64 },
+}
+
+/// `t` checked as a rigid transform: finite, its rotation orthonormal within
+/// [`crate::scene::ROTATION_ORTHONORMAL_TOLERANCE`] (the scene file's bound for a
+/// rotation matrix), and returned with its quaternion renormalised, so that applying it
+/// is exactly a rotation (a `UnitQuaternion` built unchecked may be off unit length).
+pub(crate) fn checked_rigid(t: &crate::Pose) -> Result<crate::Pose, RigidPoseError> {
+    const TRANSLATION: [&str; 3] = ["translation[0]", "translation[1]", "translation[2]"];
+    const ROTATION: [&str; 4] = ["rotation.i", "rotation.j", "rotation.k", "rotation.w"];
+    let tr = t.translation.vector;
+    if let Some(i) = (0..3).find(|&i| !tr[i].is_finite()) {
+        return Err(RigidPoseError::NonFinite {
+            component: TRANSLATION[i],
+            value: tr[i],
+        });
+    }
+    let q = t.rotation.into_inner();
+    if let Some(i) = (0..4).find(|&i| !q.coords[i].is_finite()) {
+        return Err(RigidPoseError::NonFinite {
+            component: ROTATION[i],
+            value: q.coords[i],
+        });
+    }
+    let m = t.rotation.to_rotation_matrix().into_inner();
+    let error = (m.transpose() * m - nalgebra::Matrix3::identity()).norm();
+    // Finite here (every component is), so `>=` also refuses nothing it should accept.
+    if error >= crate::scene::ROTATION_ORTHONORMAL_TOLERANCE {
+        return Err(RigidPoseError::NotOrthonormal { error });
+    }
+    Ok(crate::Pose::from_parts(
+        t.translation,
+        nalgebra::UnitQuaternion::new_normalize(q),
+    ))
+}
+
 /// The closest pair between a segment and an [`AnatomyMesh`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SegmentMeshClosest {
@@ -107,8 +152,14 @@ pub struct PointMeshClosest {
 /// An anatomy surface: immutable, vertices in the ROBOT frame in metres, owning its
 /// BVH (see the module docs of [`crate::geometry`]). Degenerate triangles of the
 /// source are dropped at build and counted ([`AnatomyMesh::dropped_degenerate`]).
+///
+/// Every construction ([`AnatomyMesh::from_raw`], [`AnatomyMesh::transformed`]) draws
+/// a new process-unique [`AnatomyMesh::generation`]; a `Clone` keeps it (same
+/// geometry). The pair search's caches are keyed on it, so a moved or replaced mesh is
+/// never answered from a stale cache.
 #[derive(Clone, Debug)]
 pub struct AnatomyMesh {
+    generation: u64,
     name: String,
     source: String,
     margin_m: f64,
@@ -196,9 +247,6 @@ impl AnatomyMesh {
             }
             vertices.push(p);
         }
-        let mut triangles = Vec::with_capacity(raw.triangles.len());
-        let mut data = Vec::with_capacity(raw.triangles.len());
-        let mut dropped = 0;
         for (t, tri) in raw.triangles.iter().enumerate() {
             if let Some(&index) = tri.iter().find(|&&i| i as usize >= vertices.len()) {
                 return Err(MeshBuildError::IndexOutOfRange {
@@ -209,6 +257,80 @@ impl AnatomyMesh {
                     vertex_count: vertices.len(),
                 });
             }
+        }
+        Self::build(name, source, margin_m, vertices, &raw.triangles, 0)
+    }
+
+    /// The same surface moved by the rigid transform `t` (applied to the robot-frame
+    /// vertices: each `p` becomes `t * p`), with a freshly built BVH and a new
+    /// [`Self::generation`]. Name, source, margin and triangle numbering are kept (a
+    /// triangle that a rounding of the transform made degenerate would be dropped and
+    /// counted, as at load; with a finite rigid `t` this does not happen in practice).
+    /// Used by [`crate::scene::Scene::reregister`]; set-up time (allocates, builds the
+    /// BVH: about as long as the load's build).
+    ///
+    /// # Errors
+    /// [`MeshBuildError::InvalidParameter`] with `parameter = "t"` when `t` has a
+    /// non-finite component (the value) or a rotation that is not orthonormal within
+    /// [`crate::scene::ROTATION_ORTHONORMAL_TOLERANCE`] (the value is `|R^T R - I|`);
+    /// [`MeshBuildError::NonFiniteVertex`] if a moved vertex overflows (its
+    /// `raw_position` is then the robot-frame vertex before the move, in metres, and
+    /// `first_triangle` a triangle index of this mesh).
+    pub fn transformed(&self, t: &crate::Pose) -> Result<Self, MeshBuildError> {
+        let t = checked_rigid(t).map_err(|e| {
+            let (value, requirement) = match e {
+                RigidPoseError::NonFinite { value, .. } => (value, "finite"),
+                RigidPoseError::NotOrthonormal { error } => {
+                    (error, "a rotation orthonormal within 1e-6 (|R^T R - I|)")
+                }
+            };
+            MeshBuildError::InvalidParameter {
+                name: self.name.clone(),
+                source_name: self.source.clone(),
+                parameter: "t",
+                value,
+                requirement,
+            }
+        })?;
+        let mut vertices = Vec::with_capacity(self.vertices.len());
+        for (i, v) in self.vertices.iter().enumerate() {
+            let p = t * v;
+            if !p.iter().all(|c| c.is_finite()) {
+                return Err(MeshBuildError::NonFiniteVertex {
+                    name: self.name.clone(),
+                    source_name: self.source.clone(),
+                    vertex: i,
+                    first_triangle: self.triangles.iter().position(|t| t.contains(&(i as u32))),
+                    raw_position: [v.x, v.y, v.z],
+                });
+            }
+            vertices.push(p);
+        }
+        Self::build(
+            &self.name,
+            &self.source,
+            self.margin_m,
+            vertices,
+            &self.triangles,
+            self.dropped,
+        )
+    }
+
+    /// The build phase shared by the constructors: `vertices` (robot frame, m, finite)
+    /// and `triangles` (indices checked by the caller); drops the degenerate triangles
+    /// (repeated index or zero area in f64) and counts them on top of `dropped`,
+    /// computes the bounding box and builds the BVH; draws a new generation.
+    fn build(
+        name: &str,
+        source: &str,
+        margin_m: f64,
+        vertices: Vec<Point3<f64>>,
+        raw_triangles: &[[u32; 3]],
+        mut dropped: usize,
+    ) -> Result<Self, MeshBuildError> {
+        let mut triangles = Vec::with_capacity(raw_triangles.len());
+        let mut data = Vec::with_capacity(raw_triangles.len());
+        for tri in raw_triangles {
             if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
                 dropped += 1;
                 continue;
@@ -239,6 +361,7 @@ impl AnatomyMesh {
         }
         let bvh = Bvh::build(&data);
         Ok(Self {
+            generation: crate::generation::next(),
             name: name.to_string(),
             source: source.to_string(),
             margin_m,
@@ -248,6 +371,15 @@ impl AnatomyMesh {
             aabb: (Point3::from(lo), Point3::from(hi)),
             bvh,
         })
+    }
+
+    /// The mesh's generation stamp: process-unique, drawn at construction
+    /// ([`Self::from_raw`], [`Self::transformed`]) and kept by `Clone`. Two meshes with
+    /// the same generation have the same geometry; a cache keyed on it (the pair
+    /// search's, [`crate::geometry::PairSearchWorkspace`]) notices a moved or replaced
+    /// mesh with one integer compare.
+    pub fn generation(&self) -> u64 {
+        self.generation
     }
 
     /// The mesh's name.

@@ -63,6 +63,7 @@ mod mesh;
 mod pairs;
 
 pub use mesh::{AnatomyMesh, MeshBuildError, PointMeshClosest, SegmentMeshClosest};
+pub(crate) use mesh::{RigidPoseError, checked_rigid};
 pub use pairs::{
     ContactPair, DEFAULT_RELATIVE_TOLERANCE, DEFAULT_TOLERANCE_M, PairSearchCoherence,
     PairSearchError, PairSearchSettings, PairSearchSetupError, PairSearchStats,

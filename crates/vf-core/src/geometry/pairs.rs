@@ -309,6 +309,11 @@ pub struct PairSearchStats {
     pub overflows: u64,
     /// Candidate entries (leaves and nodes) listed by the rebuilds of this call.
     pub rebuild_entries: u64,
+    /// Meshes whose [`AnatomyMesh::generation`] differed from the one the workspace
+    /// had cached (moved, rebuilt or replaced since the last call): each had all its
+    /// slots (every sub-segment) invalidated and searched afresh, so these searches
+    /// are counted in `rebuilds` too.
+    pub invalidations: u64,
 }
 
 /// Per-cycle error of [`find_pairs`] (never allocates).
@@ -317,8 +322,13 @@ pub enum PairSearchError {
     /// The tool pose has a NaN or infinite component.
     #[error("tool pose is not finite")]
     NonFinitePose,
-    /// The workspace was built for other capsules, settings or meshes.
-    #[error("pair-search workspace was built for other capsules, settings or meshes")]
+    /// The workspace was built for other capsules, another sub-segment length or
+    /// another number of meshes (a structural difference: its buffers do not fit). A
+    /// mesh that was merely moved or replaced is not a mismatch: its generation
+    /// changed, and its caches are dropped ([`PairSearchStats::invalidations`]).
+    #[error(
+        "pair-search workspace was built for other capsules, another sub-segment length or another number of meshes"
+    )]
     WorkspaceMismatch,
 }
 
@@ -455,7 +465,8 @@ struct Slot {
 pub struct PairSearchWorkspace {
     capsules: Vec<ToolCapsule>,
     sub_segment_length_m: f64,
-    mesh_triangles: Vec<usize>,
+    /// Per mesh, the [`AnatomyMesh::generation`] its slots were cached for.
+    mesh_generations: Vec<u64>,
     subsegs: Vec<SubSegment>,
     slots: Vec<Slot>,
     cands: Vec<Cand>,
@@ -562,7 +573,7 @@ impl PairSearchWorkspace {
         Ok(Self {
             capsules: tool.to_vec(),
             sub_segment_length_m: settings.sub_segment_length_m,
-            mesh_triangles: meshes.iter().map(|m| m.triangle_count()).collect(),
+            mesh_generations: meshes.iter().map(AnatomyMesh::generation).collect(),
             subsegs,
             slots: vec![empty; n_slots],
             cands: vec![Cand::default(); n_slots * coherence.candidates],
@@ -593,10 +604,39 @@ impl PairSearchWorkspace {
     /// Forgets every cache (the next call searches every slot from scratch).
     pub fn reset(&mut self) {
         for s in &mut self.slots {
-            s.valid = false;
-            s.last = u32::MAX;
-            s.refresh = false;
+            s.forget();
         }
+    }
+
+    /// The generation stamps check of [`find_pairs`]: for each mesh whose
+    /// [`AnatomyMesh::generation`] is not the one its slots were cached for, forgets
+    /// that mesh's slots (every sub-segment; the slots of mesh `mi` are `si * nm + mi`)
+    /// and records the new generation. One compare per mesh when nothing changed;
+    /// never allocates. Returns the number of meshes invalidated.
+    fn forget_other_generations(&mut self, meshes: &[AnatomyMesh]) -> u64 {
+        let nm = meshes.len();
+        let mut invalidated = 0;
+        for (mi, (cached, mesh)) in self.mesh_generations.iter_mut().zip(meshes).enumerate() {
+            if *cached == mesh.generation() {
+                continue;
+            }
+            *cached = mesh.generation();
+            invalidated += 1;
+            for slot in self.slots.iter_mut().skip(mi).step_by(nm) {
+                slot.forget();
+            }
+        }
+        invalidated
+    }
+}
+
+impl Slot {
+    /// Drops the certificate and the seed (the previous closest triangle, whose index
+    /// means nothing in another mesh): the next call searches this slot afresh.
+    fn forget(&mut self) {
+        self.valid = false;
+        self.last = u32::MAX;
+        self.refresh = false;
     }
 }
 
@@ -802,9 +842,13 @@ fn pose_is_finite(p: &crate::Pose) -> bool {
 /// (smallest slack first), the rest counted in [`PairSearchWorkspace::dropped`].
 /// Returns the number of pairs kept; read them with [`PairSearchWorkspace::pairs`].
 ///
-/// `ws` must have been built for the same `tool`, `meshes` and sub-segment length.
-/// Allocation-free. The caches make consecutive calls with small motions cheap; the
-/// result is the same as without them (module docs).
+/// `ws` must have been built for the same `tool`, the same number of meshes and the
+/// same sub-segment length ([`PairSearchError::WorkspaceMismatch`] otherwise). A mesh
+/// that is not the one whose slots `ws` cached (another [`AnatomyMesh::generation`]:
+/// moved, rebuilt or replaced, e.g. by [`crate::scene::Scene::reregister`]) has its
+/// slots invalidated and searched afresh ([`PairSearchStats::invalidations`]), so a
+/// stale cache never answers. Allocation-free. The caches make consecutive calls with
+/// small motions cheap; the result is the same as without them (module docs).
 pub fn find_pairs(
     meshes: &[AnatomyMesh],
     tool: &[ToolCapsule],
@@ -817,18 +861,14 @@ pub fn find_pairs(
     }
     if ws.capsules.as_slice() != tool
         || ws.sub_segment_length_m != settings.sub_segment_length_m
-        || ws.mesh_triangles.len() != meshes.len()
-        || ws
-            .mesh_triangles
-            .iter()
-            .zip(meshes)
-            .any(|(&n, m)| n != m.triangle_count())
+        || ws.mesh_generations.len() != meshes.len()
     {
         return Err(PairSearchError::WorkspaceMismatch);
     }
     ws.pairs.clear();
     ws.dropped = 0;
     ws.stats = PairSearchStats::default();
+    ws.stats.invalidations = ws.forget_other_generations(meshes);
     let kcap = ws.coherence.candidates;
     let nm = meshes.len();
     // Proactive refreshes: the slots whose remaining motion budget is below

@@ -44,6 +44,14 @@
 //!   outside its window only if that is closer by more than `relock_distance_m`
 //!   (hysteresis), so a curve that comes back near itself (a hairpin) does not make
 //!   the closest point flicker between branches.
+//! * **The warm start is keyed on the path's generation** ([`BSplinePath::generation`],
+//!   drawn at each construction, kept by `Clone`): a query with a path of another
+//!   generation than the last one (re-registered, reloaded, replaced) starts with a
+//!   global search. It replaced a signature (number of control points, length), which
+//!   a moved path keeps: a rigid motion changes neither, so the tracker searched the
+//!   window around a parameter found on the old curve, and the hysteresis could keep
+//!   it there while another part of the moved curve was up to `relock_distance_m`
+//!   closer.
 //! * **Ends.** `u` is clamped to `[0, 1]`; beyond an end the closest point is that end
 //!   point, `offset` points to it, the tangent is the one-sided end tangent, and
 //!   `at_start` / `at_end` are set.

@@ -104,8 +104,13 @@ pub enum PathBuildError {
 /// y, k=5)` chooses by default: six-fold end knots and the interior sample parameters
 /// `x[3..n-3]` ("not-a-knot"). The model is immutable after construction; per-cycle
 /// queries go through [`super::PathTracker`].
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Each construction ([`Self::interpolate`], [`Self::transformed`]) draws a new
+/// process-unique [`Self::generation`]; a `Clone` keeps it. The tracker's warm start is
+/// keyed on it. Equality (`==`) compares the curve's data and ignores the generation.
+#[derive(Debug, Clone)]
 pub struct BSplinePath {
+    generation: u64,
     knots: Vec<f64>,
     control_points: Vec<Point3<f64>>,
     sample_parameters: Vec<f64>,
@@ -193,6 +198,7 @@ impl BSplinePath {
             .collect();
 
         let mut path = BSplinePath {
+            generation: crate::generation::next(),
             knots,
             control_points,
             sample_parameters,
@@ -254,6 +260,14 @@ impl BSplinePath {
         self.coarse_s = coarse_u.iter().map(|&u| self.arc_length_at(u)).collect();
         self.coarse_points = coarse_u.iter().map(|&u| self.point(u)).collect();
         self.coarse_u = coarse_u;
+    }
+
+    /// The path's generation stamp: process-unique, drawn at construction
+    /// ([`Self::interpolate`], [`Self::transformed`]) and kept by `Clone`. A
+    /// [`super::PathTracker`] given a path of another generation than its last one
+    /// forgets its warm start (global search).
+    pub fn generation(&self) -> u64 {
+        self.generation
     }
 
     /// Polynomial degree (always [`DEGREE`] = 5).
@@ -506,9 +520,11 @@ impl BSplinePath {
     ///
     /// B-splines are affine invariant and a rigid motion keeps every chord length, so
     /// the result equals re-interpolating the moved sample points (same knots, same
-    /// sample parameters, same arc-length table) up to rounding.
+    /// sample parameters, same arc-length table) up to rounding. It gets a new
+    /// [`Self::generation`].
     pub fn transformed(&self, t: &Pose) -> Self {
         BSplinePath {
+            generation: crate::generation::next(),
             knots: self.knots.clone(),
             control_points: self.control_points.iter().map(|p| t * p).collect(),
             sample_parameters: self.sample_parameters.clone(),
@@ -527,6 +543,34 @@ impl BSplinePath {
             coarse_s: self.coarse_s.clone(),
             coarse_points: self.coarse_points.iter().map(|p| t * p).collect(),
         }
+    }
+}
+
+/// The curve's data, not its generation: two paths built from the same points are
+/// equal (a cache still treats them as different, which costs one search).
+impl PartialEq for BSplinePath {
+    fn eq(&self, other: &Self) -> bool {
+        let BSplinePath {
+            generation: _,
+            knots,
+            control_points,
+            sample_parameters,
+            taylor,
+            arc_u,
+            arc_s,
+            coarse_u,
+            coarse_s,
+            coarse_points,
+        } = self;
+        *knots == other.knots
+            && *control_points == other.control_points
+            && *sample_parameters == other.sample_parameters
+            && *taylor == other.taylor
+            && *arc_u == other.arc_u
+            && *arc_s == other.arc_s
+            && *coarse_u == other.coarse_u
+            && *coarse_s == other.coarse_s
+            && *coarse_points == other.coarse_points
     }
 }
 

@@ -173,7 +173,8 @@ pub struct PathProjection {
     /// at or beyond the end.
     pub at_end: bool,
     /// This query (re)acquired the curve by global search: the first query after
-    /// [`PathTracker::new`] or [`PathTracker::reset`] (or with a different path), or a
+    /// [`PathTracker::new`] or [`PathTracker::reset`] (or with a path of another
+    /// [`BSplinePath::generation`] than the last query's), or a
     /// jump to a far part of the curve that was closer by more than
     /// [`PathTrackerSettings::relock_distance_m`].
     pub relocked: bool,
@@ -189,9 +190,9 @@ pub struct PathTracker {
     settings: PathTrackerSettings,
     last_u: f64,
     locked: bool,
-    /// (number of control points, length in metres) of the path last used: a query
-    /// with a different path starts with a global search.
-    path_signature: (usize, f64),
+    /// [`BSplinePath::generation`] of the path last used: a query with a path of
+    /// another generation (moved, rebuilt, replaced) starts with a global search.
+    path_generation: u64,
 }
 
 impl PathTracker {
@@ -203,7 +204,7 @@ impl PathTracker {
             settings: settings.sanitised(),
             last_u: 0.0,
             locked: false,
-            path_signature: signature(path),
+            path_generation: path.generation(),
         }
     }
 
@@ -244,9 +245,8 @@ impl PathTracker {
         if !p_robot.coords.iter().all(|c| c.is_finite()) {
             return Err(PathQueryError::NonFinitePoint);
         }
-        let sig = signature(path);
-        if sig != self.path_signature {
-            self.path_signature = sig;
+        if path.generation() != self.path_generation {
+            self.path_generation = path.generation();
             self.locked = false;
         }
         let p = p_robot;
@@ -304,10 +304,6 @@ impl PathTracker {
         }
         best_u
     }
-}
-
-fn signature(path: &BSplinePath) -> (usize, f64) {
-    (path.control_points().len(), path.length_m())
 }
 
 /// Global re-search over the coarse samples, by branch and bound on sample intervals.

@@ -96,6 +96,7 @@ mod file;
 mod load;
 mod path_checks;
 mod poses;
+pub mod reregister;
 mod sweep;
 mod warning;
 
