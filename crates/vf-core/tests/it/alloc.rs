@@ -142,9 +142,7 @@ fn clarabel_allocations_per_solve() {
     );
 }
 
-#[path = "../../benches/common/push_protocol.rs"]
-mod push_protocol;
-use push_protocol::push_step;
+use crate::push_protocol::push_step;
 
 /// Runs the controller in closed loop (`q += dq`) pushing along the path and returns
 /// (allocations after warm-up, cycles with an active boundary constraint).

@@ -21,8 +21,8 @@ fn pv(p: &Point3<f64>) -> PV {
 /// projection) or on an edge (parry's segment-segment distance); otherwise parry's
 /// segment-triangle distance. (That one is iterative and was found off by 1.4 µm at a
 /// 2 mm distance for a segment nearly parallel to a small triangle, too coarse for
-/// the tolerance tests.)
-fn oracle_distance(a: &Point3<f64>, b: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64 {
+/// the tolerance tests.) Also the brute-force oracle of `stale_cache`.
+pub(crate) fn oracle_distance(a: &Point3<f64>, b: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64 {
     let s = Segment::new(pv(a), pv(b));
     let tri = Triangle::new(pv(&t[0]), pv(&t[1]), pv(&t[2]));
     let nrm = (t[1] - t[0]).cross(&(t[2] - t[0]));

@@ -13,6 +13,12 @@ mod qp_verdicts;
 mod registration;
 mod robot;
 mod scene;
+mod stale_cache;
+
+/// The closed-loop push protocol of the benchmarks (shared with `alloc` and
+/// `stale_cache`).
+#[path = "../../benches/common/push_protocol.rs"]
+mod push_protocol;
 
 use std::path::PathBuf;
 

@@ -403,6 +403,83 @@ fn transformed_equals_reinterpolating_the_moved_points() {
 }
 
 #[test]
+fn generations_are_unique_kept_by_clone_and_ignored_by_equality() {
+    let pts = case_points("nasal_floor_wire");
+    let a = BSplinePath::interpolate(&pts).expect("path");
+    let b = BSplinePath::interpolate(&pts).expect("path");
+    assert_ne!(a.generation(), b.generation(), "each build draws a stamp");
+    assert_eq!(a, b, "equality compares the curve, not the stamp");
+    assert_eq!(
+        a.clone().generation(),
+        a.generation(),
+        "a clone is the same curve"
+    );
+    let moved = a.transformed(&Isometry3::identity());
+    assert_ne!(
+        moved.generation(),
+        a.generation(),
+        "transformed is a new curve"
+    );
+    assert_eq!(moved, a, "the identity moves nothing");
+}
+
+/// A path of another generation makes the tracker search globally. The hairpin's legs
+/// (A at y = 0 for u < 0.5, B at y = 6 mm) are moved by -3.5 mm in y: from a query
+/// point at y = 0.4 mm, B (now at y = 2.5 mm) is the nearer leg, but by less than the
+/// 2 mm hysteresis. A tracker locked on A before the move must still answer B, as a
+/// cold tracker does. (With the former signature, number of control points and length,
+/// which a rigid motion keeps, the warm tracker answered leg A, 1.77 mm farther than
+/// B, with `relocked == false`: measured once before the change.)
+#[test]
+fn a_moved_path_forces_a_global_search() {
+    let path = BSplinePath::interpolate(&case_points("hairpin")).expect("path");
+    let settings = PathTrackerSettings::default();
+    let q = Point3::new(0.012, 0.0004, 0.0005);
+    let mut tracker = PathTracker::new(&path, settings.clone());
+    for _ in 0..3 {
+        let p = tracker.project(&path, &q).expect("finite");
+        assert!(p.u < 0.5, "locked on leg A before the move");
+    }
+    // The same curve with another stamp relocks, to the same point.
+    let same = path.transformed(&Isometry3::identity());
+    let before = tracker.project(&path, &q).expect("finite");
+    let again = tracker.project(&same, &q).expect("finite");
+    assert!(again.relocked, "a new generation is a global search");
+    assert!((again.point - before.point).norm() < 1e-12);
+    // A clone is the same generation: no relock.
+    let clone = same.clone();
+    assert!(!tracker.project(&clone, &q).expect("finite").relocked);
+    // The moved path.
+    let shift = Isometry3::from_parts(
+        Translation3::new(0.0, -0.0035, 0.0),
+        UnitQuaternion::identity(),
+    );
+    let moved = path.transformed(&shift);
+    let warm = tracker.project(&moved, &q).expect("finite");
+    let cold = PathTracker::new(&moved, settings)
+        .project(&moved, &q)
+        .expect("finite");
+    assert!(warm.relocked);
+    assert!(
+        warm.u > 0.5,
+        "the warm tracker stayed on the far leg A (u = {})",
+        warm.u
+    );
+    assert!(
+        (warm.u - cold.u).abs() < 1e-12,
+        "warm {} vs cold {}",
+        warm.u,
+        cold.u
+    );
+    assert!((warm.distance_m - cold.distance_m).abs() < 1e-12);
+    // Against a dense sampling of the moved curve.
+    let brute = (0..=20_000)
+        .map(|i| (moved.point(i as f64 / 20_000.0) - q).norm())
+        .fold(f64::INFINITY, f64::min);
+    assert!(warm.distance_m <= brute + 1e-12 && warm.distance_m > brute - 1e-5);
+}
+
+#[test]
 fn build_and_query_errors_are_typed() {
     let pts = case_points("nasal_floor_wire");
     assert_eq!(
