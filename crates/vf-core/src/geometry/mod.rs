@@ -33,6 +33,38 @@
 //! displacement keeps the answer exact. The argument is in the docs of the
 //! `pairs` source file and in `docs/geometry.md`.
 //!
+//! # Decisions
+//!
+//! * **Caches notice a moved or replaced mesh through generation stamps.** Every
+//!   [`AnatomyMesh`] carries a process-unique [`AnatomyMesh::generation`], drawn from one
+//!   global counter at each construction ([`AnatomyMesh::from_raw`],
+//!   [`AnatomyMesh::transformed`]) and kept by `Clone` (same geometry). A
+//!   [`PairSearchWorkspace`] records the generation of each mesh whose slots it cached;
+//!   [`find_pairs`] compares them and, for a mesh whose generation differs, drops exactly
+//!   that mesh's slots (every sub-segment) and searches them afresh
+//!   ([`PairSearchStats::invalidations`]). Only structural differences (another number of
+//!   meshes, other capsules, another sub-segment length) are a
+//!   [`PairSearchError::WorkspaceMismatch`]; a different triangle count is not, since no
+//!   buffer depends on it. Why: a workspace warmed on a mesh and then given the same mesh
+//!   moved by 0.2-2 mm answered from certificates about the old geometry when it
+//!   compared triangle counts only: distances above the certified bound (the unsafe
+//!   direction) by 0.23 mm after a 0.5 mm move of TRIDENT's bone toward the tool,
+//!   0.93 mm after 2 mm, and pairs within the search radius not reported. Run-time
+//!   re-registration ([`crate::scene::Scene::reregister`]) moves every mesh.
+//! * **Every consumer checks the stamps, rather than the controller owning the scene.**
+//!   The controller keeps taking `&Scene` each cycle, so the daemon can own the scene and
+//!   swap or re-register it between cycles; the check is in [`find_pairs`] itself, so
+//!   every user of a workspace is protected, not only the controller: its two workspaces,
+//!   the simulator's ground truth, the scene report, the sweep, the benches. The path
+//!   tracker does the same with [`crate::path::BSplinePath::generation`]. Cost: one
+//!   integer compare per mesh per call, no allocation; it replaced the triangle-count
+//!   compare, and callgrind counts 0.7-0.9 % fewer instructions per call than before,
+//!   i.e. no measurable cost (`docs/geometry.md`).
+//! * **Stamps, not content.** Comparing vertices would cost as much as the search the
+//!   cache saves; a hash of the content would need to be computed at each call or
+//!   trusted. Two meshes built from the same file get two stamps, which costs one extra
+//!   search, never a stale answer.
+//!
 //! ```
 //! use nalgebra::Point3;
 //! use vf_core::Pose;

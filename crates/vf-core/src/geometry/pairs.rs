@@ -110,6 +110,15 @@
 //! slots of a rigidly moving tool (all built in the same cycle, they would otherwise
 //! all expire in the same cycle again and again). A large jump still invalidates every
 //! slot at once, and each is then re-searched exactly.
+//!
+//! # Generation stamps
+//!
+//! Everything above assumes the mesh is the one the certificates were computed on. The
+//! workspace records each mesh's [`AnatomyMesh::generation`]; at the start of a call a
+//! mesh whose generation differs (moved, rebuilt, replaced) has all its slots forgotten,
+//! including the seed (the previous closest triangle, whose index means nothing in
+//! another mesh), and they are searched afresh in that call, exactly as in a new
+//! workspace. One compare per mesh; see the geometry module's "Decisions".
 
 use nalgebra::{Point3, Vector3};
 
