@@ -478,3 +478,66 @@ fn soak_50k() {
 fn soak_million() {
     soak_all(250_000);
 }
+
+/// The testers' state (TRIDENT, `k_r = 1`, a 7.4 N push) where the first dense solver,
+/// warm from their run, answered `Ok` with `x[0] = 1.15e11` and the controller faulted:
+/// from a cold controller (their warm start is not known) the dense backend alone, no
+/// fallback, moves, and every QP of the step gets the oracles' verdict.
+#[test]
+fn the_testers_case_moves_with_the_dense_backend_alone() {
+    let Some(mut scene) = crate::trident_scene() else {
+        return;
+    };
+    scene.controller.k_r = 1.0;
+    let qv = [
+        -0.010656144379950598,
+        -0.009363148802966936,
+        0.0030932447079022895,
+        0.12896612540721214,
+        -0.49890182473985945,
+        -0.024682549447193322,
+        0.697192590431667,
+    ];
+    let mut q = vf_core::robot::JointVector::zeros();
+    for (i, v) in qv.iter().enumerate() {
+        q[i] = *v;
+    }
+    let f = Vector3::new(2.503866258190539, -6.970007276936017, 0.3661522307332011);
+    let opts = ControllerOptions {
+        backend: QpBackend::Dense,
+        fallback: false,
+    };
+    let mut ctl = Controller::new(&scene, opts).expect("controller");
+    let mut warm = DenseQpSolver::new(vf_core::qp::MAX_QP_VARS, vf_core::qp::MAX_QP_ROWS);
+    let mut tally = Tally::default();
+    let mut p = ctl.last_problem().clone();
+    for k in 0..100 {
+        let r = ctl
+            .step(&scene, &q, &OperatorInput::HandsOn { force_tool_n: f })
+            .clone();
+        assert!(
+            !matches!(r.limiter, Limiter::Hold(_)),
+            "step {k}: {:?}",
+            r.limiter
+        );
+        assert_eq!(r.solver, Some(QpBackend::Dense));
+        for attempt in [
+            Attempt::Strict,
+            Attempt::SlackFree,
+            Attempt::RecoveryRelaxed,
+        ] {
+            if attempt <= r.attempt {
+                ctl.last_problem_as(attempt, &mut p);
+                qp_verdicts::check_both(
+                    &p,
+                    &mut warm,
+                    &mut tally,
+                    &format!("step {k} {attempt:?}"),
+                );
+            }
+        }
+        q += r.dq;
+    }
+    tally.print("the testers' case");
+    tally.assert_none_wrong("the testers' case");
+}
