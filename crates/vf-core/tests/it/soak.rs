@@ -292,16 +292,29 @@ fn check_binding(
         return; // Clarabel's own limits (docs/qp-crosscheck.md); the verdict is judged elsewhere.
     }
     st.binding_checked += 1;
+    // Tight relative to the row's terms and to the size of the step seen through the row
+    // (a joint at its position limit has b = 0 and x_j = 1e-19 while the step is 1e-5).
+    let x_norm = (0..p.n).map(|j| sol.x[j] * sol.x[j]).sum::<f64>().sqrt();
     let tight = rows.iter().any(|&k| {
         let ax: f64 = (0..p.n).map(|j| p.a[k][j] * sol.x[j]).sum();
-        let mag: f64 = (0..p.n).map(|j| (p.a[k][j] * sol.x[j]).abs()).sum::<f64>() + p.b[k].abs();
+        let a_norm = (0..p.n).map(|j| p.a[k][j] * p.a[k][j]).sum::<f64>().sqrt();
+        let mag: f64 = (0..p.n).map(|j| (p.a[k][j] * sol.x[j]).abs()).sum::<f64>()
+            + p.b[k].abs()
+            + a_norm * x_norm;
         (ax - p.b[k]).abs() <= 1e-5 * mag
     });
     if !tight {
+        let detail: Vec<String> = rows
+            .iter()
+            .map(|&k| {
+                let ax: f64 = (0..p.n).map(|j| p.a[k][j] * sol.x[j]).sum();
+                format!("{:?}: a·x {ax:e} b {:e}", kinds[k], p.b[k])
+            })
+            .collect();
         st.binding_wrong.push(format!(
-            "{what}: {:?} ({:?}) not tight at Clarabel's point",
+            "{what}: {:?} not tight at Clarabel's point ({detail:?}; dense dq {:?})",
             r.limiter,
-            rows.iter().map(|&k| kinds[k]).collect::<Vec<_>>()
+            &r.dq.as_slice()[..p.n - 1]
         ));
     }
 }
