@@ -2,7 +2,7 @@
 //! full and partial steps, the Givens updates of `J` and `R` on addition and removal,
 //! and the two infeasibility certificates.
 
-use super::linalg::{axpy, column_pair, dot, dot_and_magnitude, givens, rotate};
+use super::linalg::{axpy, column_pair, dot, dot_and_magnitude, givens, magnitude, rotate};
 use super::{
     DEPENDENCE_TOLERANCE, DISTANCE_LIMIT, DUAL_TOLERANCE, DenseQpSolver, FEASIBILITY_TOLERANCE, N,
     ROUNDING_TOLERANCE,
@@ -45,6 +45,21 @@ impl DenseQpSolver {
         )
     }
 
+    /// The violation of row `i` when it exceeds the row's tolerance (see
+    /// [`Self::violation`]), weighted for the choice of the row to add; `None` when the
+    /// row holds. A row that holds to `ε_u ‖y‖₂` costs one dot product.
+    #[inline(always)]
+    pub(super) fn violated(&self, i: usize) -> Option<f64> {
+        let v = self.b[i] - dot(&self.a[i], &self.x);
+        let floor = ROUNDING_TOLERANCE * self.x_norm;
+        if v <= floor {
+            return None;
+        }
+        let mag = magnitude(&self.a[i], &self.x);
+        let tol = FEASIBILITY_TOLERANCE * (self.b[i].abs() + mag) + floor;
+        (v > tol).then_some(v * self.choice_weight[i])
+    }
+
     /// Updates `‖y‖₂` after `y` changed.
     #[inline]
     pub(super) fn update_x_norm(&mut self) {
@@ -57,11 +72,12 @@ impl DenseQpSolver {
         while *warm_cursor < self.warm_count {
             let i = usize::from(self.warm[*warm_cursor]);
             *warm_cursor += 1;
-            if i < m && !self.is_active[i] && self.skip_epoch[i] != self.epoch {
-                let (v, tol) = self.violation(i);
-                if v > tol {
-                    return Some((i, true));
-                }
+            if i < m
+                && !self.is_active[i]
+                && self.skip_epoch[i] != self.epoch
+                && self.violated(i).is_some()
+            {
+                return Some((i, true));
             }
         }
         self.stats.scans += 1;
@@ -70,9 +86,9 @@ impl DenseQpSolver {
             if self.is_active[i] || self.skip_epoch[i] == self.epoch {
                 continue;
             }
-            // Rows are unit length: the violation is the distance to the row's plane.
-            let (v, tol) = self.violation(i);
-            if v > tol && best.is_none_or(|(_, bv)| v > bv) {
+            if let Some(v) = self.violated(i)
+                && best.is_none_or(|(_, bv)| v > bv)
+            {
                 best = Some((i, v));
             }
         }

@@ -54,6 +54,22 @@ pub(super) fn dot_and_magnitude(a: &[f64; N], b: &[f64; N]) -> (f64, f64) {
     (dot, mag)
 }
 
+/// `|a| · |b|`: the sum of the magnitudes of the terms of `a · b`.
+#[inline]
+pub(super) fn magnitude(a: &[f64; N], b: &[f64; N]) -> f64 {
+    let mut m = [0.0; 4];
+    for j in 0..N / 4 {
+        for l in 0..4 {
+            m[l] += (a[4 * j + l] * b[4 * j + l]).abs();
+        }
+    }
+    let mut s = (m[0] + m[2]) + (m[1] + m[3]);
+    for k in 4 * (N / 4)..N {
+        s += (a[k] * b[k]).abs();
+    }
+    s
+}
+
 /// `y += alpha x` over the first `n` entries.
 #[inline]
 pub(super) fn axpy(y: &mut [f64; N], alpha: f64, x: &[f64; N], n: usize) {

@@ -257,6 +257,9 @@ pub struct DenseQpSolver {
     b: [f64; M],
     /// Row lengths `νᵢ = ‖D aᵢ‖₂` (0 for a zero row).
     row_scale: [f64; M],
+    /// `νᵢ / ‖aᵢ‖₁`: turns a scaled violation into the original row's violation per
+    /// unit of its 1-norm, the measure the row choice maximises.
+    choice_weight: [f64; M],
     /// Variable scales `dⱼ = Hⱼⱼ^(-1/2)`.
     var_scale: [f64; N],
     /// The scaled linear term `g̃ = D g`.
@@ -307,6 +310,7 @@ impl DenseQpSolver {
             a: [[0.0; N]; M],
             b: [0.0; M],
             row_scale: [0.0; M],
+            choice_weight: [0.0; M],
             var_scale: [0.0; N],
             g: [0.0; N],
             sigma: 0.0,
@@ -476,19 +480,28 @@ impl DenseQpSolver {
 
     /// The contract: every row holds to `ACCEPT` times its tolerance, and `y`, `u` are
     /// finite. A miss (which the iteration should make impossible) fails the solve.
+    /// The last row choice scanned every row that is neither active nor skipped at the
+    /// final `y` and found it within its tolerance; the active and the skipped rows are
+    /// checked here.
     fn check_solution(&self, n: usize, m: usize) -> Result<(), QpError> {
         if self.x[..n].iter().any(|v| !v.is_finite())
             || self.u[..self.q].iter().any(|v| !v.is_finite())
         {
             return Err(QpError::Numerical);
         }
-        for i in 0..m {
+        let within = |i: usize| {
             let (v, tol) = self.violation(i);
-            if v > ACCEPT * tol {
-                return Err(QpError::Numerical);
-            }
+            v <= ACCEPT * tol
+        };
+        let active = self.act[..self.q].iter().all(|&i| within(i));
+        let skipped = (0..m)
+            .filter(|&i| self.skip_epoch[i] == self.epoch)
+            .all(within);
+        if active && skipped {
+            Ok(())
+        } else {
+            Err(QpError::Numerical)
         }
-        Ok(())
     }
 
     /// Unscales `y` and `u` into `out` and remembers the active set for the warm start.

@@ -21,11 +21,6 @@ impl DenseQpSolver {
                 return Err(QpError::NonFinite);
             }
         }
-        for i in 0..m {
-            if !p.b[i].is_finite() || p.a[i][..n].iter().any(|v| !v.is_finite()) {
-                return Err(QpError::NonFinite);
-            }
-        }
         self.var_scale = [0.0; N];
         self.g = [0.0; N];
         for j in 0..n {
@@ -43,7 +38,8 @@ impl DenseQpSolver {
         }
         let mut infeasible = false;
         for i in 0..m {
-            let (src, dst) = (&p.a[i][..n], &mut self.a[i]);
+            let src = &p.a[i];
+            let dst = &mut self.a[i];
             *dst = [0.0; N];
             let mut norm_sq = 0.0;
             for j in 0..n {
@@ -51,15 +47,25 @@ impl DenseQpSolver {
                 dst[j] = v;
                 norm_sq += v * v;
             }
-            let norm = norm_sq.sqrt();
-            if !norm.is_finite() {
-                return Err(QpError::Numerical);
+            // A NaN or an infinity in the row makes the sum of squares non-finite (so
+            // does overflow, told apart here).
+            if !norm_sq.is_finite() || !p.b[i].is_finite() {
+                let bad = !p.b[i].is_finite() || src[..n].iter().any(|v| !v.is_finite());
+                return Err(if bad {
+                    QpError::NonFinite
+                } else {
+                    QpError::Numerical
+                });
             }
+            let norm = norm_sq.sqrt();
             let b = if norm > 0.0 { p.b[i] / norm } else { 0.0 };
             if norm > 0.0 && b.is_finite() {
-                dst[..n].iter_mut().for_each(|v| *v /= norm);
+                let inv = 1.0 / norm;
+                dst[..n].iter_mut().for_each(|v| *v *= inv);
                 self.b[i] = b;
                 self.row_scale[i] = norm;
+                let norm1: f64 = src[..n].iter().map(|v| v.abs()).sum();
+                self.choice_weight[i] = norm / norm1;
             } else {
                 // `0 ≥ bᵢ`, or a row so short that its offset overflows: with `bᵢ > 0`
                 // no finite x satisfies it; otherwise every x does.
@@ -72,6 +78,7 @@ impl DenseQpSolver {
                 *dst = [0.0; N];
                 self.b[i] = 0.0;
                 self.row_scale[i] = 0.0;
+                self.choice_weight[i] = 0.0;
             }
         }
         if infeasible {
