@@ -378,7 +378,11 @@ impl Controller {
     /// The scene has the shape the controller was built for; its (validated)
     /// controller settings are adopted.
     fn check_scene(&mut self, scene: &Scene) -> Result<(), HoldReason> {
-        if scene.robot.dof() != self.n || scene.pairs != self.pair_settings {
+        if scene.robot.dof() != self.n
+            || !self.kin.fits(&scene.robot)
+            || !self.kin_check.fits(&scene.robot)
+            || scene.pairs != self.pair_settings
+        {
             return Err(HoldReason::SceneMismatch);
         }
         if scene.controller != self.settings {

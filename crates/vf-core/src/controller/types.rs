@@ -104,9 +104,9 @@ pub enum HoldReason {
         /// Its magnitude (N or deflection).
         magnitude: f64,
     },
-    /// The scene is not the one the controller was built for: another robot (joint
-    /// count), other tool capsules, other pair-search settings, or another number of
-    /// meshes. Moved or replaced meshes of the same scene are not a mismatch (the pair
+    /// The scene is not the one the controller was built for: another robot (joint or
+    /// link count, tool link), other tool capsules, other pair-search settings, or
+    /// another number of meshes. Moved or replaced meshes of the same scene are not a mismatch (the pair
     /// search notices them, see [`crate::geometry`]).
     SceneMismatch,
     /// The scene's controller settings changed to values that do not validate.

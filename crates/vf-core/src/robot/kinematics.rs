@@ -51,6 +51,15 @@ impl KinematicsWorkspace {
     pub fn tool_pose(&self) -> &Pose {
         &self.poses[self.tool]
     }
+
+    /// Whether this workspace fits `model` (the same numbers of links and of moving
+    /// joints, the same tool link), so that [`RobotModel::forward_kinematics`] with it
+    /// cannot panic. A control loop handed a scene at run time checks this first.
+    pub fn fits(&self, model: &RobotModel) -> bool {
+        self.poses.len() == model.links.len()
+            && self.axes.len() == model.moving.len()
+            && self.tool == model.tool_link()
+    }
 }
 
 impl RobotModel {

@@ -1357,3 +1357,52 @@ fn steps_the_linearisation_cannot_verify_are_shortened_not_held() {
     assert!(st.min_slack_m < 1e-6, "never reached the wall");
     assert!(st.shortened > 0, "no step needed shortening");
 }
+
+/// A scene of another shape holds with `SceneMismatch` (never a panic): another robot
+/// (other joint count; the same joint count with more links), other pair settings,
+/// other tool capsules, another number of meshes. A scene with moved meshes is not a
+/// mismatch (`stale_cache`).
+#[test]
+fn a_scene_of_another_shape_holds_with_scene_mismatch() {
+    let scene = bundled();
+    let push = OperatorInput::HandsOn {
+        force_tool_n: Vector3::new(0.0, 0.0, -2.0),
+    };
+    let mismatch = |other: &Scene, what: &str| {
+        let mut ctl = controller(&scene);
+        let r = ctl.step(other, &scene.home_q, &push);
+        assert_eq!(
+            r.limiter,
+            Limiter::Hold(HoldReason::SceneMismatch),
+            "{what}"
+        );
+        // And the right scene still works with the same controller.
+        let r = ctl.step(&scene, &scene.home_q, &push);
+        assert!(
+            !matches!(r.limiter, Limiter::Hold(_)),
+            "{what}: {:?}",
+            r.limiter
+        );
+    };
+    // More links, same joints: a fixed link hung on the tool.
+    let urdf = crate::repo_root().join("assets/robots/steady_hand_rcm.urdf");
+    let xml = std::fs::read_to_string(&urdf).expect("read the URDF");
+    let extra = r#"<link name="extra_marker"/>
+  <joint name="extra_fixed" type="fixed"><parent link="pointer_tip"/><child link="extra_marker"/></joint>
+</robot>"#;
+    let xml = xml.replace("</robot>", extra);
+    let mut other = bundled();
+    other.robot = RobotModel::from_urdf_str(&xml, "variant", "base", "pointer_tip")
+        .expect("variant URDF loads");
+    assert_eq!(other.robot.dof(), scene.robot.dof());
+    mismatch(&other, "more links");
+    let mut other = bundled();
+    other.pairs.max_pairs += 1;
+    mismatch(&other, "pair settings");
+    let mut other = bundled();
+    other.tool[0].radius_m *= 1.5;
+    mismatch(&other, "tool capsules");
+    let mut other = bundled();
+    other.anatomy.push(other.anatomy[0].clone());
+    mismatch(&other, "mesh count");
+}

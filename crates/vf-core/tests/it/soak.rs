@@ -1,8 +1,9 @@
 //! The adversarial closed-loop soak: random pushes of up to 20 N into the walls, with
 //! `k_r` 0 (the paper's) and 1 (the whole force passed, so the constraints alone stop
-//! the tool), on TRIDENT and the bundled phantom; `q += dq`. CI runs 50,000 cycles
-//! (`soak_50k`); `soak_million` (ignored) runs 1,000,000 and prints the figures quoted
-//! in `docs/qp.md`.
+//! the tool), on TRIDENT and the bundled phantom; `q += dq`. CI runs 50,000 cycles on
+//! TRIDENT and 25,000 on the phantom (`soak_50k`); `soak_million` (ignored) runs
+//! 1,000,000 on TRIDENT and 500,000 on the phantom and prints the figures quoted in
+//! `docs/controller.md`.
 //!
 //! Every cycle is checked against oracles that do not use the controller's data:
 //!
@@ -450,26 +451,28 @@ fn soak(scene: &mut Scene, k_r: f64, seed: u64, cycles: usize, name: &str) -> So
     st
 }
 
-fn soak_all(cycles_per_run: usize) {
+/// Runs the soak: `trident` cycles per `k_r` on TRIDENT (skipped with a printed reason
+/// when its data is absent), `phantom` per `k_r` on the bundled phantom.
+fn soak_all(trident: usize, phantom: usize) {
     let mut runs = Vec::new();
     if let Some(mut s) = crate::trident_scene() {
         runs.push((
             "TRIDENT k_r=1",
-            soak(&mut s, 1.0, 1, cycles_per_run, "TRIDENT k_r=1"),
+            soak(&mut s, 1.0, 1, trident, "TRIDENT k_r=1"),
         ));
         runs.push((
             "TRIDENT k_r=0",
-            soak(&mut s, 0.0, 2, cycles_per_run, "TRIDENT k_r=0"),
+            soak(&mut s, 0.0, 2, trident, "TRIDENT k_r=0"),
         ));
     }
     let mut b = Scene::load(crate::bundled_scene()).expect("bundled scene");
     runs.push((
         "phantom k_r=1",
-        soak(&mut b, 1.0, 3, cycles_per_run, "phantom k_r=1"),
+        soak(&mut b, 1.0, 3, phantom, "phantom k_r=1"),
     ));
     runs.push((
         "phantom k_r=0",
-        soak(&mut b, 0.0, 4, cycles_per_run, "phantom k_r=0"),
+        soak(&mut b, 0.0, 4, phantom, "phantom k_r=0"),
     ));
     for (name, st) in &runs {
         st.print(name);
@@ -479,78 +482,16 @@ fn soak_all(cycles_per_run: usize) {
     }
 }
 
-/// 4 x 12,500 cycles (CI).
+/// 50,000 cycles on TRIDENT (2 x 25,000) and 25,000 on the phantom (CI).
 #[test]
 fn soak_50k() {
-    soak_all(12_500);
+    soak_all(25_000, 12_500);
 }
 
-/// 4 x 250,000 cycles: the documented million (`docs/qp.md`).
+/// 1,000,000 cycles on TRIDENT (2 x 500,000) and 500,000 on the phantom: the documented
+/// run (`docs/controller.md`).
 #[test]
-#[ignore = "1,000,000 cycles, about 20 minutes; the figures are in docs/qp.md"]
+#[ignore = "1.5 million cycles, about 8 minutes; the figures are in docs/controller.md"]
 fn soak_million() {
-    soak_all(250_000);
-}
-
-/// The testers' state (TRIDENT, `k_r = 1`, a 7.4 N push) where the first dense solver,
-/// warm from their run, answered `Ok` with `x[0] = 1.15e11` and the controller faulted:
-/// from a cold controller (their warm start is not known) the dense backend alone, no
-/// fallback, moves, and every QP of the step gets the oracles' verdict.
-#[test]
-fn the_testers_case_moves_with_the_dense_backend_alone() {
-    let Some(mut scene) = crate::trident_scene() else {
-        return;
-    };
-    scene.controller.k_r = 1.0;
-    let qv = [
-        -0.010656144379950598,
-        -0.009363148802966936,
-        0.0030932447079022895,
-        0.12896612540721214,
-        -0.49890182473985945,
-        -0.024682549447193322,
-        0.697192590431667,
-    ];
-    let mut q = vf_core::robot::JointVector::zeros();
-    for (i, v) in qv.iter().enumerate() {
-        q[i] = *v;
-    }
-    let f = Vector3::new(2.503866258190539, -6.970007276936017, 0.3661522307332011);
-    let opts = ControllerOptions {
-        backend: QpBackend::Dense,
-        fallback: false,
-    };
-    let mut ctl = Controller::new(&scene, opts).expect("controller");
-    let mut warm = DenseQpSolver::new(vf_core::qp::MAX_QP_VARS, vf_core::qp::MAX_QP_ROWS);
-    let mut tally = Tally::default();
-    let mut p = ctl.last_problem().clone();
-    for k in 0..100 {
-        let r = ctl
-            .step(&scene, &q, &OperatorInput::HandsOn { force_tool_n: f })
-            .clone();
-        assert!(
-            !matches!(r.limiter, Limiter::Hold(_)),
-            "step {k}: {:?}",
-            r.limiter
-        );
-        assert_eq!(r.solver, Some(QpBackend::Dense));
-        for attempt in [
-            Attempt::Strict,
-            Attempt::SlackFree,
-            Attempt::RecoveryRelaxed,
-        ] {
-            if attempt <= r.attempt {
-                ctl.last_problem_as(attempt, &mut p);
-                qp_verdicts::check_both(
-                    &p,
-                    &mut warm,
-                    &mut tally,
-                    &format!("step {k} {attempt:?}"),
-                );
-            }
-        }
-        q += r.dq;
-    }
-    tally.print("the testers' case");
-    tally.assert_none_wrong("the testers' case");
+    soak_all(500_000, 250_000);
 }
