@@ -1,0 +1,15 @@
+//! # vf-daemon: the real-time daemon `vfd` and its shared-memory interface
+//!
+//! The daemon runs vf-core's control loop at a fixed period next to a robot (or its
+//! simulation) and shares its state and commands with client processes over iceoryx2
+//! shared memory.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`rt`] | real-time primitives: the period timer, scheduling, lock-free hand-offs |
+//! | [`wire`] | the `#[repr(C)]` payloads of every service, versioned |
+//! | [`ipc`] | the iceoryx2 services (CRTK names) and the client library |
+
+pub mod ipc;
+pub mod rt;
+pub mod wire;
