@@ -162,3 +162,73 @@ fn a_trial_that_cannot_be_simulated_is_recorded_with_the_field() {
         other => panic!("expected a fault, got {other:?}"),
     }
 }
+
+// ---------------------------------------------------------------------------------
+// The control loop's move into vf-core (`vf_core::control_loop`) must not change a
+// single trial. `tests/fixtures/experiment/pre_loop_digests.json` holds, for a set of
+// trials (both robot modes and freehand, novice to expert), the digest of the whole
+// record (every field and every profile sample, as exact JSON text) produced by the
+// runner BEFORE the move (commit 4f2aedc, its own hand-written loop); the test runs
+// the same trials now and compares. Regenerating the file with
+// `VF_WRITE_LOOP_FIXTURE=1` from a later commit records that commit's results and no
+// longer proves anything about the move: do it only when a change is meant to alter
+// the trials, and say so in the commit.
+
+/// FNV-1a, 64 bits.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+#[test]
+fn trials_are_bit_identical_to_the_runner_before_the_shared_control_loop() {
+    let cfg = ExperimentConfig {
+        time_limit_s: 6.0,
+        ..config()
+    };
+    let es = prepare_scene(&phantom(), &cfg, 2005).expect("scene");
+    let mut lines = Vec::new();
+    for subject in [0, 9] {
+        let params = subject_params(&cfg, subject);
+        for mode in Mode::ALL {
+            let spec = TrialSpec {
+                scene: 0,
+                subject,
+                trial: 0,
+                mode,
+                seed: 1000 + u64::from(subject),
+            };
+            let rec = run_trial(&es, &params, &spec, &cfg);
+            // serde_json writes every f64 as its shortest round-trip text, so equal
+            // text means equal bits.
+            let text = serde_json::to_string(&rec).expect("record as JSON");
+            lines.push(serde_json::json!({
+                "subject": subject,
+                "mode": format!("{mode:?}"),
+                "end": format!("{:?}", rec.end),
+                "execution_time_s": rec.execution_time_s,
+                "samples": rec.profile.len(),
+                "resyncs": rec.resyncs,
+                "digest": format!("{:016x}", fnv1a(text.as_bytes())),
+            }));
+        }
+    }
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/experiment/pre_loop_digests.json");
+    let now = serde_json::to_string_pretty(&lines).expect("json");
+    if std::env::var_os("VF_WRITE_LOOP_FIXTURE").is_some() {
+        std::fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
+        std::fs::write(&path, format!("{now}\n")).expect("write fixture");
+        println!("wrote {}", path.display());
+        return;
+    }
+    let before =
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let before: serde_json::Value = serde_json::from_str(&before).expect("fixture JSON");
+    let now: serde_json::Value = serde_json::from_str(&now).expect("json");
+    assert_eq!(before, now, "the trials changed");
+}
