@@ -22,35 +22,15 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use vf_core::Pose;
 use vf_core::geometry::{
-    AnatomyMesh, PairSearchCoherence, PairSearchSettings, PairSearchWorkspace, ToolCapsule,
-    find_pairs,
+    AnatomyMesh, PairSearchCoherence, PairSearchSettings, PairSearchWorkspace, find_pairs,
 };
 use vf_core::mesh_io::{RawMesh, load_mesh};
+use vf_testkit::tool::bent_tool;
 
 const MM: f64 = 1e-3;
-
-/// The bent tool of the task: tip segment (0,0,0)-(0,0,-15 mm), shaft 150 mm from the
-/// bend along (sin 20°, 0, -cos 20°); radius 1 mm each (tool frame, m).
-fn bent_tool() -> Vec<ToolCapsule> {
-    let bend = Point3::new(0.0, 0.0, -15.0 * MM);
-    let th = 20f64.to_radians();
-    let dir = Vector3::new(th.sin(), 0.0, -th.cos());
-    vec![
-        ToolCapsule {
-            a_tool: Point3::origin(),
-            b_tool: bend,
-            radius_m: MM,
-        },
-        ToolCapsule {
-            a_tool: bend,
-            b_tool: bend + dir * 150.0 * MM,
-            radius_m: MM,
-        },
-    ]
-}
 
 fn settings() -> PairSearchSettings {
     PairSearchSettings {

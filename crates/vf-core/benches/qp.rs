@@ -38,12 +38,9 @@ const WINDOW: usize = 50;
 /// Cycles from the start of one window to the next.
 const STRIDE: usize = 1000;
 
-#[path = "common/qp_capture.rs"]
-mod qp_capture;
-
 /// The closed-loop QPs of `scene` (windows of consecutive cycles).
 fn capture(scene: &Scene) -> Vec<QpProblem> {
-    qp_capture::capture_closed_loop_qps(scene, 60_000, |k| k % STRIDE < WINDOW)
+    vf_testkit::capture::capture_closed_loop_qps(scene, 60_000, |k| k % STRIDE < WINDOW)
 }
 
 /// The row capacity `Controller::new` gives its Clarabel backend.

@@ -20,19 +20,13 @@ use std::time::Instant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::UnitQuaternion;
 use vf_core::Pose;
-use vf_core::controller::{Controller, ControllerOptions, QpBackend};
+use vf_core::controller::{ControllerOptions, QpBackend};
 use vf_core::geometry::{AnatomyMesh, find_pairs};
 use vf_core::mesh_io::RawMesh;
-use vf_core::robot::KinematicsWorkspace;
 use vf_core::scene::{Scene, SweepOptions, sweep_path};
 
-#[path = "common/push_protocol.rs"]
-mod push_protocol;
-use push_protocol::push_step as cycle;
-
-#[path = "../examples/make_phantom/phantom_gen.rs"]
-#[allow(dead_code)]
-mod phantom_gen;
+use vf_testkit::phantom as phantom_gen;
+use vf_testkit::push::PushRun;
 
 const SIZES: [usize; 4] = [10_000, 50_000, 200_000, 1_000_000];
 
@@ -187,27 +181,19 @@ fn benches(c: &mut Criterion) {
             backend: QpBackend::Dense,
             fallback: true,
         };
-        let mut ctl = match Controller::new(&s, opts) {
-            Ok(c) => c,
+        let mut run = match PushRun::new(&s, opts) {
+            Ok(r) => r,
             Err(e) => panic!("{e}"),
         };
-        let mut kin = KinematicsWorkspace::new(&s.robot);
-        let mut q = s.home_q;
-        let times: Vec<f64> = (0..5000)
-            .map(|k| cycle(&s, &mut ctl, &mut kin, &mut q, k))
-            .collect();
+        let times: Vec<f64> = (0..5000).map(|_| run.step(&s).step_time_s).collect();
         let (med, p99) = percentiles(times);
         println!(
             "scaling_step/{label}: median {:.2} us, p99 {:.2} us",
             med * 1e6,
             p99 * 1e6
         );
-        let mut k = 0usize;
         c.bench_function(&format!("scaling_step/{label}"), |b| {
-            b.iter(|| {
-                k += 1;
-                black_box(cycle(&s, &mut ctl, &mut kin, &mut q, k))
-            })
+            b.iter(|| black_box(run.step(&s).step_time_s))
         });
     }
 }

@@ -28,7 +28,7 @@ use std::time::Instant;
 use vf_core::Pose;
 use vf_core::geometry::find_pairs;
 
-use vf_core::controller::{Controller, ControllerOptions, QpBackend};
+use vf_core::controller::{ControllerOptions, QpBackend};
 use vf_core::path::PathTracker;
 use vf_core::robot::{KinematicsWorkspace, PointJacobian, TipJacobian};
 use vf_core::scene::{Scene, SceneLoadError, SweepOptions, sweep_path};
@@ -107,31 +107,28 @@ fn bench_scene(c: &mut Criterion, name: &str) {
     bench_step(c, &scene, QpBackend::Clarabel);
 }
 
-#[path = "common/push_protocol.rs"]
-mod push_protocol;
-use push_protocol::push_step;
+use vf_testkit::push::PushRun;
 
 fn bench_step(c: &mut Criterion, scene: &Scene, backend: QpBackend) {
     let opts = ControllerOptions {
         backend,
         fallback: true,
     };
-    let mut ctl = match Controller::new(scene, opts) {
-        Ok(c) => c,
+    let mut run = match PushRun::new(scene, opts) {
+        Ok(r) => r,
         Err(e) => panic!("controller: {e}"),
     };
     let (label, steps) = match backend {
         QpBackend::Dense => ("step", 10_000),
         QpBackend::Clarabel => ("step_clarabel", 2_000),
     };
-    let mut kin = KinematicsWorkspace::new(&scene.robot);
-    let mut q = scene.home_q;
     let t0 = Instant::now();
     let mut times = Vec::with_capacity(steps);
     let mut solve_times = Vec::with_capacity(steps);
-    for k in 0..steps {
-        times.push(push_step(scene, &mut ctl, &mut kin, &mut q, k));
-        solve_times.push(ctl.report().solve_time_s);
+    for _ in 0..steps {
+        let r = run.step(scene);
+        times.push(r.step_time_s);
+        solve_times.push(r.solve_time_s);
     }
     let wall = t0.elapsed().as_secs_f64();
     times.sort_by(f64::total_cmp);
@@ -145,12 +142,8 @@ fn bench_step(c: &mut Criterion, scene: &Scene, backend: QpBackend) {
         times[steps - 1] * 1e6,
         wall / steps as f64 * 1e6
     );
-    let mut k = 0usize;
     c.bench_function(&format!("{label}/{}", scene.name), |b| {
-        b.iter(|| {
-            k += 1;
-            black_box(push_step(scene, &mut ctl, &mut kin, &mut q, k))
-        })
+        b.iter(|| black_box(run.step(scene).step_time_s))
     });
 }
 

@@ -1,6 +1,7 @@
 //! The controller alone in closed loop: the controller guides the bent pointer along the
-//! scene's path while a constant push acts on the handle, with kinematic integration
-//! (`q += dq`, no robot dynamics; the README's demo on the simulated robot is
+//! scene's path while a constant push acts on the handle, on the ideal robot (vf-core's
+//! `ControlLoop` with the `Kinematic` backend: `q += dq`, no robot dynamics; the
+//! README's demo on the simulated robot is
 //! `cargo run --release -p vf-sim --example demo`). Prints the scene, the
 //! tracking error, the clearance of the tool from every mesh (checked independently of
 //! the controller's own pairs), what limited the motion, and the step timing.
@@ -19,6 +20,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use nalgebra::Vector3;
+use vf_core::control_loop::{ControlLoop, Kinematic, LoopInput, LoopSettings};
 use vf_core::controller::{Controller, ControllerOptions, Limiter, OperatorInput, QpBackend};
 use vf_core::robot::KinematicsWorkspace;
 use vf_core::scene::Scene;
@@ -119,15 +121,16 @@ fn run(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
         scene.controller.rate_hz
     );
 
-    let mut ctl = Controller::new(
+    let ctl = Controller::new(
         &scene,
         ControllerOptions {
             backend: args.backend,
             fallback: true,
         },
     )?;
+    let mut lp = ControlLoop::new(ctl, LoopSettings::default(), &scene.home_q)?;
+    let mut robot = Kinematic::new(&scene.robot, &scene.home_q, 1.0 / scene.controller.rate_hz);
     let mut kin = KinematicsWorkspace::new(&scene.robot);
-    let mut q = scene.home_q;
     let magnitude = args.force.unwrap_or(if args.teleop { 0.5 } else { 2.0 });
     let mode = if args.teleop {
         "teleoperation"
@@ -151,7 +154,7 @@ fn run(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
     let mut fallbacks = 0usize;
     let mut iterations = 0usize;
     for k in 0..max_cycles {
-        scene.robot.forward_kinematics(&mut kin, &q)?;
+        scene.robot.forward_kinematics(&mut kin, robot.q())?;
         let pose = *kin.tool_pose();
         // Independent clearance check: exact distance from every capsule axis to every
         // mesh (BVH query, not the controller's pairs), every 10 cycles.
@@ -165,7 +168,8 @@ fn run(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
                 }
             }
         }
-        let tangent = ctl
+        let tangent = lp
+            .controller()
             .report()
             .path
             .map(|p| p.tangent)
@@ -182,8 +186,7 @@ fn run(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
                 force_tool_n: v_tool,
             }
         };
-        let r = ctl.step(&scene, &q, &input);
-        q += r.dq;
+        let (_, r) = lp.cycle(&scene, &mut robot, LoopInput::Operator(input))?;
         times.push(r.step_time_s);
         iterations += r.iterations;
         if r.solver.is_some() && r.solver != Some(args.backend) {

@@ -10,12 +10,9 @@
 //!
 //! The total divided by 10,000 is the cost of one step.
 
-#[path = "../benches/common/push_protocol.rs"]
-mod push_protocol;
-
-use vf_core::controller::{Controller, ControllerOptions};
-use vf_core::robot::KinematicsWorkspace;
+use vf_core::controller::ControllerOptions;
 use vf_core::scene::Scene;
+use vf_testkit::push::PushRun;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let name = std::env::args()
@@ -26,12 +23,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env!("CARGO_MANIFEST_DIR")
     );
     let scene = Scene::load(&path)?;
-    let mut ctl = Controller::new(&scene, ControllerOptions::default())?;
-    let mut kin = KinematicsWorkspace::new(&scene.robot);
-    let mut q = scene.home_q;
+    let mut run = PushRun::new(&scene, ControllerOptions::default())?;
     let mut total_s = 0.0;
-    for k in 0..10_000 {
-        total_s += push_protocol::push_step(&scene, &mut ctl, &mut kin, &mut q, k);
+    for _ in 0..10_000 {
+        total_s += run.step(&scene).step_time_s;
     }
     println!(
         "{name}: 10,000 steps, {:.1} µs per step",

@@ -23,6 +23,27 @@
 //! writes into buffers allocated once, and never touches the heap (the integration
 //! test `alloc` proves it with a counting allocator).
 //!
+//! ## The paper's equations in the code
+//!
+//! Li and Taylor's equations (1)-(11) are this crate's specification; each is
+//! implemented once, here:
+//!
+//! | eq. | what | file | function |
+//! |---|---|---|---|
+//! | (1) | the constrained least-squares step for `Δq` | `controller/mod.rs` | [`controller::Controller::step`] (phases 1-7) |
+//! | (2) | `x = Kins(q)`, `J = ∂Kins/∂q` | `robot/kinematics.rs` | [`robot::RobotModel::forward_kinematics`], [`robot::RobotModel::tip_jacobian`], [`robot::RobotModel::point_jacobian`] |
+//! | (3) | preferred direction `D_c` from the tangent `D` and the offset `u` | `guidance.rs`, `path/tracker.rs` | [`guidance::desired_tip_velocity`], with `D`, `u` from [`path::PathTracker::project`] |
+//! | (4) | admittance `v_tip-desired = k([D_c] + k_r⟨D_c⟩)` | `guidance.rs` | [`guidance::desired_tip_velocity`] |
+//! | (5), (6) | tip objective and tip-direction row | `controller/problem.rs` | `Controller::assemble` (tip row), `Controller::objective` |
+//! | (7) | boundary constraint `n_bᵀ(P_k + ΔP_k − P_b) ≥ ε` | `geometry/pairs.rs`, `controller/problem.rs` | [`geometry::find_pairs`] (`P_k`, `P_b`, `n_b`), `Controller::boundary_row`, `boundary_rhs` |
+//! | (8) | boundary-point objective `‖W_k ΔP_k‖` | `controller/problem.rs` | `Controller::objective` |
+//! | (9) | joint limits and joint objective | `controller/problem.rs` | `joint_bounds`, `Controller::objective` |
+//! | (10), (11) | the stacked QP | `controller/problem.rs`, `qp/` | `Controller::assemble`; solved by [`qp::DenseQpSolver`] or [`qp::ClarabelQpSolver`] ([`qp::QpSolver::solve`]) |
+//!
+//! The safety order around the solve (relaxation, verification against the true
+//! geometry, FAULT) is in `controller/limiter.rs` and `controller/verify.rs`; the loop
+//! that runs a step every cycle on a robot is [`control_loop::ControlLoop`].
+//!
 //! ## Modules
 //!
 //! | module | what |
@@ -32,6 +53,7 @@
 //! | [`guidance`] | the guidance law: preferred direction and admittance (eq. 3, 4) |
 //! | [`mesh_io`] | STL (binary, ASCII), OBJ, PLY loaders with typed errors |
 //! | [`controller`] | the control cycle: `Controller::step` (eq. 5-11, safety order) |
+//! | [`control_loop`] | the one loop on a backend: read, re-sync, step, write; `Kinematic` |
 //! | [`geometry`] | anatomy meshes with their own BVH; exact tool-capsule closest pairs |
 //! | [`path`] | degree-5 interpolating B-spline; warm-started closest point |
 //! | [`qp`] | small dense QPs (eq. 10-11) and the solver interface |
@@ -67,6 +89,7 @@
 #![warn(missing_docs)]
 
 pub mod backend;
+pub mod control_loop;
 pub mod controller;
 mod generation;
 pub mod geometry;

@@ -31,13 +31,11 @@
 //! is lost.
 //!
 //! Decisions:
-//! * The controller plans from the COMMANDED configuration `q_cmd` and the setpoint is
-//!   `q_cmd + dq`: every configuration the servos are sent to was checked by the
-//!   controller (linearised and true geometry). Planning from the encoders instead
-//!   (`q_measured + dq`) turns a stiff position servo into a weak velocity source: the
-//!   setpoint is always only `dq` ahead, the robot barely moves and a hand force
-//!   backdrives it. When a servo lags by more than 2 mm or 2 mrad (blocked by a
-//!   contact, say) the plan is re-synced to the encoders and the re-sync counted.
+//! * The cycle is vf-core's [`ControlLoop`], the loop the daemon runs too: it plans
+//!   from the COMMANDED configuration (setpoint `q_cmd + dq`), re-syncs to the encoders
+//!   when a servo lags by more than 2 mm or 2 mrad and writes nothing in FAULT (see
+//!   [`vf_core::control_loop`]). The trial reads the measurement (phase 1), lets the
+//!   operator act on it, then steps (phase 2); a freehand trial only holds the robot.
 //! * Execution time runs from the start to the operator's "done"; the robot-context
 //!   error of a freehand trial is `None`.
 
@@ -48,6 +46,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use nalgebra::{Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use vf_core::Pose;
+use vf_core::control_loop::{ControlLoop, LoopError, LoopInput, LoopSettings};
 use vf_core::controller::{
     Controller, ControllerOptions, OperatingState, OperatorInput, StepReport,
 };
@@ -55,7 +55,6 @@ use vf_core::geometry::find_pairs;
 use vf_core::path::PathTracker;
 use vf_core::robot::{JointVector, KinematicsWorkspace, TipJacobian};
 use vf_core::scene::{EntryPose, Scene, SceneFile, TransformEntry};
-use vf_core::{Pose, backend::RobotBackend};
 
 use crate::backend::{SimBackend, SimClock, SimInput};
 use crate::operator::{
@@ -392,9 +391,13 @@ pub fn run_trial_observed(
 
 const MM: f64 = 1e3;
 
-/// Largest difference between the commanded and the measured value of a joint (m or
-/// rad) before the plan is re-synced to the encoders.
-const TRACKING_LIMIT: f64 = 2e-3;
+/// The backend's own words for a loop error.
+fn fault_text(e: LoopError) -> String {
+    match e {
+        LoopError::Read(f) | LoopError::Write(f) => f.to_string(),
+        other => other.to_string(),
+    }
+}
 
 fn trial_loop(
     scene: &ExperimentScene,
@@ -448,8 +451,10 @@ fn trial_loop(
                 .map(|p| control.t_robot_ct * p)
         })
         .ok_or("the scene has no entry point")?;
-    let mut controller = Controller::new(control, ControllerOptions::default())
+    let controller = Controller::new(control, ControllerOptions::default())
         .map_err(|e| format!("controller: {e}"))?;
+    let mut cycle = ControlLoop::new(controller, LoopSettings::default(), &home)
+        .map_err(|e| format!("control loop: {e}"))?;
     let mut tracker =
         OpticalTracker::new(config.tracker_noise_rms_m, rng.random()).map_err(|e| e.to_string())?;
     let mut kin = KinematicsWorkspace::new(&control.robot);
@@ -462,14 +467,13 @@ fn trial_loop(
     let sample_every = ((config.sample_period_s / dt).round() as usize).max(1);
     let max_cycles = (config.time_limit_s / dt).ceil() as usize;
     let mut last_dq = JointVector::zeros();
-    let mut q_cmd = home;
     let mut outcome = Ok(());
     for k in 0..max_cycles {
         let t = k as f64 * dt;
-        let meas = match backend.read() {
+        let meas = match cycle.read(&mut backend) {
             Ok(m) => m,
             Err(e) => {
-                outcome = Err(format!("simulator at {t:.3} s: {e}"));
+                outcome = Err(format!("simulator at {t:.3} s: {}", fault_text(e)));
                 break;
             }
         };
@@ -546,56 +550,51 @@ fn trial_loop(
         let action = operator.act(&obs);
         let (input, sim_input) = match action {
             OperatorAction::HandForce { force_robot_n } => (
-                OperatorInput::HandsOn {
-                    force_tool_n: meas.force_tool_n.unwrap_or_else(Vector3::zeros),
-                },
+                LoopInput::ForceSensor,
                 SimInput {
                     hand_force_robot_n: force_robot_n,
                     freehand_pose: None,
                 },
             ),
             OperatorAction::Deflection { deflection_tool } => (
-                OperatorInput::Teleop { deflection_tool },
+                LoopInput::Operator(OperatorInput::Teleop { deflection_tool }),
                 SimInput {
                     hand_force_robot_n: Vector3::zeros(),
                     freehand_pose: None,
                 },
             ),
             OperatorAction::ToolPose { t_robot_tool } => (
-                OperatorInput::Hold,
+                LoopInput::Operator(OperatorInput::Hold),
                 SimInput {
                     hand_force_robot_n: Vector3::zeros(),
                     freehand_pose: Some(t_robot_tool),
                 },
             ),
         };
-        let mut setpoint = q_cmd;
-        if spec.mode.uses_robot() {
-            // Plan from the commanded configuration (see the module docs), re-synced to
-            // the encoders when the servos fall too far behind.
-            let lag = (0..dof).any(|i| (q_cmd[i] - q[i]).abs() > TRACKING_LIMIT);
-            if lag {
-                q_cmd = q;
-                rec.resyncs += 1;
-            }
-            let report = controller.step(control, &q_cmd, &input);
-            observer(report);
-            if report.state == OperatingState::Fault {
-                outcome = Err(format!(
-                    "controller FAULT at {t:.3} s (limiter {:?})",
-                    report.limiter
-                ));
-                break;
-            }
-            last_dq = report.dq;
-            for i in 0..dof {
-                q_cmd[i] += report.dq[i];
-            }
-            setpoint = q_cmd;
-        }
+        // The hand acts during the next period, whatever the controller does.
         backend.set_input(sim_input);
-        if let Err(e) = backend.write_setpoint(&setpoint) {
-            outcome = Err(format!("setpoint at {t:.3} s: {e}"));
+        let written = if spec.mode.uses_robot() {
+            match cycle.step(control, &mut backend, input) {
+                Ok((_, report)) => {
+                    observer(report);
+                    if report.state == OperatingState::Fault {
+                        outcome = Err(format!(
+                            "controller FAULT at {t:.3} s (limiter {:?})",
+                            report.limiter
+                        ));
+                        break;
+                    }
+                    last_dq = report.dq;
+                    Ok(())
+                }
+                Err(e) => Err(e),
+            }
+        } else {
+            cycle.hold(&mut backend)
+        };
+        rec.resyncs = u32::try_from(cycle.resyncs()).unwrap_or(u32::MAX);
+        if let Err(e) = written {
+            outcome = Err(format!("setpoint at {t:.3} s: {}", fault_text(e)));
             break;
         }
     }

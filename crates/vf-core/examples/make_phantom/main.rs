@@ -12,7 +12,7 @@
 //! `nasal_phantom_fiducials.csv` (`name,x_mm,y_mm,z_mm`). The output is
 //! deterministic byte for byte; see `docs/phantom.md`.
 
-mod phantom_gen;
+use vf_testkit::phantom as phantom_gen;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -288,6 +288,11 @@ impl Controller {
         &t.kind[..out.m]
     }
 
+    /// Number of joints of the controller's robot.
+    pub fn dof(&self) -> usize {
+        self.n
+    }
+
     /// The dense solver's warm-start rows (for replaying a captured solve).
     pub fn dense_warm_start_rows(&self) -> &[u16] {
         self.dense.warm_start_rows()

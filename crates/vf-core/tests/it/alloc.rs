@@ -13,9 +13,7 @@ use vf_core::path::PathTracker;
 use vf_core::robot::{JointVector, KinematicsWorkspace, PointJacobian, TipJacobian};
 use vf_core::scene::{Scene, SweepOptions, sweep_path};
 
-#[path = "../common/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::allocations;
+use vf_testkit::alloc::allocations;
 
 /// Interpolated pose between two sweep poses (`f` in `[0, 1]`).
 fn lerp_pose(a: &Pose, b: &Pose, f: f64) -> Pose {
@@ -142,13 +140,15 @@ fn clarabel_allocations_per_solve() {
     );
 }
 
-use crate::push_protocol::push_step;
+use vf_testkit::push::PushRun;
 
-/// Runs the controller in closed loop (`q += dq`) pushing along the path and returns
-/// (allocations after warm-up, cycles with an active boundary constraint).
+/// Runs the controller in closed loop (the push protocol on vf-core's `ControlLoop`
+/// and the ideal `Kinematic` robot) and returns (allocations after warm-up, cycles
+/// with an active boundary constraint). The loop's read, re-sync, step and setpoint
+/// write are all inside the count.
 fn count_controller_allocations(scene: &Scene, cycles: usize) -> (u64, usize) {
-    use vf_core::controller::{Controller, ControllerOptions, QpBackend};
-    let mut ctl = Controller::new(
+    use vf_core::controller::{ControllerOptions, QpBackend};
+    let mut run = PushRun::new(
         scene,
         ControllerOptions {
             backend: QpBackend::Dense,
@@ -156,23 +156,20 @@ fn count_controller_allocations(scene: &Scene, cycles: usize) -> (u64, usize) {
         },
     )
     .expect("controller");
-    let mut kin = KinematicsWorkspace::new(&scene.robot);
-    let mut q = scene.home_q;
     let mut active = 0usize;
-    let mut run = |k: usize, q: &mut JointVector, active: &mut usize| {
-        push_step(scene, &mut ctl, &mut kin, q, k);
-        let r = ctl.report();
+    let go = |run: &mut PushRun, active: &mut usize| {
+        let r = run.step(scene);
         if r.pair_active[..r.pair_count].iter().any(|a| *a) {
             *active += 1;
         }
     };
-    for k in 0..300 {
-        run(k, &mut q, &mut active);
+    for _ in 0..300 {
+        go(&mut run, &mut active);
     }
     active = 0;
     let before = allocations();
-    for k in 0..cycles {
-        run(k, &mut q, &mut active);
+    for _ in 0..cycles {
+        go(&mut run, &mut active);
     }
     (allocations() - before, active)
 }

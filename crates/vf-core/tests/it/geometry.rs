@@ -103,21 +103,17 @@ fn random_mesh(rng: &mut ChaCha8Rng, n: usize, loose: usize) -> RawMesh {
     }
 }
 
+/// The bent tool at `scale`: 15 mm tip, 30 mm shaft bent 20 degrees, radii 1 and
+/// 1.5 mm at scale 1.
 fn bent_tool(scale: f64) -> Vec<ToolCapsule> {
-    let bend = Point3::new(0.0, 0.0, -0.015 * scale);
-    let dir = Vector3::new(20f64.to_radians().sin(), 0.0, -20f64.to_radians().cos());
-    vec![
-        ToolCapsule {
-            a_tool: Point3::origin(),
-            b_tool: bend,
-            radius_m: 0.001,
-        },
-        ToolCapsule {
-            a_tool: bend,
-            b_tool: bend + dir * 0.03 * scale,
-            radius_m: 0.0015,
-        },
-    ]
+    vf_testkit::tool::BentTool {
+        tip_m: 0.015 * scale,
+        shaft_m: 0.03 * scale,
+        bend_deg: 20.0,
+        tip_radius_m: 0.001,
+        shaft_radius_m: 0.0015,
+    }
+    .capsules()
 }
 
 fn random_pose(rng: &mut ChaCha8Rng) -> Pose {

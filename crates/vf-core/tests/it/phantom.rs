@@ -1,12 +1,11 @@
 //! The bundled nasal-cavity phantom (`assets/anatomy/nasal_phantom*`): regenerated
-//! byte for byte from `examples/make_phantom`, and checked against the requirements in
+//! byte for byte from `vf_testkit::phantom` (the generator that the `make_phantom` example runs), and checked against the requirements in
 //! `docs/phantom.md` with a test-local brute force (every triangle for every query).
 //!
 //! Units: millimetres, phantom ("ct") frame: origin at the nostril aperture centre,
 //! +x posterior, +y patient's left, +z up.
 
-#[path = "../../examples/make_phantom/phantom_gen.rs"]
-mod phantom_gen;
+use vf_testkit::phantom as phantom_gen;
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::path::PathBuf;

@@ -986,13 +986,10 @@ fn generator_builds_what_it_claims() {
 // The controller's QPs on the real scenes.
 // ---------------------------------------------------------------------------------
 
-#[path = "../../benches/common/qp_capture.rs"]
-mod qp_capture;
-
 /// The controller's closed-loop QPs on `scene` (2 N along the path, see
-/// `benches/common/qp_capture.rs`): every `every`-th assembled cycle.
+/// `vf_testkit::capture`): every `every`-th assembled cycle.
 fn capture_scene_qps(scene: &Scene, every: usize, max_cycles: usize) -> Vec<QpProblem> {
-    qp_capture::capture_closed_loop_qps(scene, max_cycles, |k| k % every == 0)
+    vf_testkit::capture::capture_closed_loop_qps(scene, max_cycles, |k| k % every == 0)
 }
 
 /// The condition number of the leading `n x n` block of `H` (symmetric eigenvalues).

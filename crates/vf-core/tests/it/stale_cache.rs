@@ -26,7 +26,7 @@ use vf_core::scene::{Scene, SceneFile, SweepOptions, SweepStep, TransformEntry, 
 
 use crate::geometry::oracle_distance;
 
-use crate::push_protocol::push_step;
+use vf_testkit::push::PushRun;
 
 const MM: f64 = 1e-3;
 
@@ -577,22 +577,23 @@ fn controller(scene: &Scene) -> Controller {
     Controller::new(scene, ControllerOptions::default()).expect("controller")
 }
 
-/// Runs the closed-loop push protocol (`q += dq`) from `home_q` for `cycles` cycles,
-/// and on until the last report has pairs (the tool near a wall); returns `q`.
+/// Runs the closed-loop push protocol (`vf_testkit::push`, the ideal robot) from
+/// `home_q` for `cycles` cycles, and on until the last report has pairs (the tool near
+/// a wall); returns the controller and `q`.
 fn run_closed_loop(
     scene: &Scene,
-    ctl: &mut Controller,
+    ctl: Controller,
     cycles: usize,
-) -> vf_core::robot::JointVector {
-    let mut kin = KinematicsWorkspace::new(&scene.robot);
-    let mut q = scene.home_q;
+) -> (Controller, vf_core::robot::JointVector) {
+    let mut run = PushRun::with_controller(scene, ctl);
     let mut k = 0;
-    while k < cycles || ctl.report().pair_count == 0 {
+    while k < cycles || run.controller().report().pair_count == 0 {
         assert!(k < cycles + 5000, "the closed loop never came near a wall");
-        push_step(scene, ctl, &mut kin, &mut q, k);
+        run.step(scene);
         k += 1;
     }
-    q
+    let q = *run.q();
+    (run.into_controller(), q)
 }
 
 /// The operator's input of the compared step: 2 N along the path tangent of the
@@ -630,13 +631,11 @@ fn warm_controller_sees_moved_meshes(mut scene: Scene, label: &str) {
             ),
         ]
     };
-    let mut ctl = controller(&scene);
-    run_closed_loop(&scene, &mut ctl, 300);
+    let (ctl, _) = run_closed_loop(&scene, controller(&scene), 300);
     let list = motions(&scene, ctl.report());
     for (name, t) in list {
         scene.anatomy = original.clone(); // the same generations as at load
-        let mut ctl = controller(&scene);
-        let q = run_closed_loop(&scene, &mut ctl, 300);
+        let (mut ctl, q) = run_closed_loop(&scene, controller(&scene), 300);
         let input = push_input(&scene, &q, ctl.report());
         scene.anatomy = original
             .iter()
@@ -717,8 +716,7 @@ fn generations(scene: &Scene) -> Vec<u64> {
 /// transform.
 fn reregister_mid_run(path: &std::path::Path, label: &str) {
     let mut scene = Scene::load(path).expect("scene");
-    let mut ctl = controller(&scene);
-    let q = run_closed_loop(&scene, &mut ctl, 300);
+    let (mut ctl, q) = run_closed_loop(&scene, controller(&scene), 300);
     let input = push_input(&scene, &q, ctl.report());
     let entry = scene.entry_robot.expect("the scene has an entry point");
     let axis = Unit::new_normalize(Vector3::new(0.2, 0.9, -0.4));

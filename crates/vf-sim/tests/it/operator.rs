@@ -9,13 +9,13 @@ use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vf_core::Pose;
-use vf_core::geometry::ToolCapsule;
 use vf_core::path::BSplinePath;
 use vf_core::scene::{EntryPose, EntryPoseOptions, entry_pose};
 use vf_sim::{
     FreehandOperator, HandsOnOperator, Operator, OperatorAction, OperatorObservation,
     OperatorSetupError, SubjectParams, TeleopOperator,
 };
+use vf_testkit::tool::bent_tool;
 
 const DT: f64 = 1e-3;
 /// The scene's admittance gain, 2 mm/s per N.
@@ -335,24 +335,6 @@ fn teleop_respects_the_device_and_is_rougher_than_hands_on() {
         let t_hands = vel_h.iter().rposition(|x| *x > 0.0).unwrap_or(0);
         eprintln!("subject {subject}: last motion teleop {t_tele} ms, hands-on {t_hands} ms");
     }
-}
-
-/// The scene's bent pointer: 15 mm tip along -z, 150 mm shaft bent 20 degrees.
-fn bent_tool() -> Vec<ToolCapsule> {
-    let bend = 20f64.to_radians();
-    let bend_pt = Point3::new(0.0, 0.0, -0.015);
-    vec![
-        ToolCapsule {
-            a_tool: Point3::origin(),
-            b_tool: bend_pt,
-            radius_m: 0.001,
-        },
-        ToolCapsule {
-            a_tool: bend_pt,
-            b_tool: bend_pt + Vector3::new(bend.sin(), 0.0, -bend.cos()) * 0.15,
-            radius_m: 0.001,
-        },
-    ]
 }
 
 struct FreehandRun {

@@ -478,9 +478,7 @@ fn realtime_backend_runs_on_the_wall_clock_and_follows_setpoints() {
 
 // --- the control side of the backend does not allocate --------------------------------
 
-#[path = "../../../vf-core/tests/common/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::allocations;
+use vf_testkit::alloc::allocations;
 
 #[test]
 fn backend_control_side_does_not_allocate() {

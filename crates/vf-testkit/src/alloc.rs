@@ -1,12 +1,19 @@
-//! A counting global allocator for the zero-allocation tests, shared by the
-//! integration test binaries of vf-core and vf-sim (included with `#[path]`; a binary
-//! has one global allocator). It counts per thread, so tests of the same binary running
+//! A counting global allocator for the zero-allocation tests. A binary has one global
+//! allocator, so each test binary that counts declares it:
+//!
+//! ```ignore
+//! #[global_allocator]
+//! static ALLOCATOR: vf_testkit::alloc::CountingAllocator = vf_testkit::alloc::CountingAllocator;
+//! ```
+//!
+//! and reads [`allocations`]. It counts per thread, so tests of the same binary running
 //! in parallel do not disturb one another's count.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-struct CountingAllocator;
+/// The system allocator, counting the calling thread's allocations.
+pub struct CountingAllocator;
 
 thread_local! {
     static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
@@ -41,10 +48,8 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 }
 
-#[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
-
-/// Heap allocations made by the calling thread so far.
+/// Heap allocations (`alloc`, `alloc_zeroed`, `realloc`) made by the calling thread so
+/// far; always 0 in a binary that does not declare [`CountingAllocator`] global.
 pub fn allocations() -> u64 {
     ALLOCATIONS.with(Cell::get)
 }

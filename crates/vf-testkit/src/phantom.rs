@@ -1,8 +1,9 @@
 //! Deterministic generation of the synthetic nasal-cavity phantom.
 //!
-//! Shared by the `make_phantom` example (which writes the files) and by the
-//! integration test `tests/it/phantom.rs` (which regenerates them in memory and
-//! compares them byte for byte with the committed assets). See `docs/phantom.md`.
+//! Shared by vf-core's `make_phantom` example (which writes the files), the integration
+//! test `phantom` (which regenerates them in memory and compares them byte for byte
+//! with the committed assets) and the `scaling` benchmark (which resamples the cavity).
+//! See `docs/phantom.md`.
 //!
 //! Everything is in millimetres in the phantom ("ct") frame: origin at the centre
 //! of the nostril aperture, +x posterior (into the nose), +y to the patient's left,
