@@ -217,8 +217,8 @@ mod tests {
             Follow(bool),
         }
         let (mut w, mut r) = latest_cell(Mode::Hold);
-        for k in 0..100 {
-            w.store(Mode::Follow(k % 2 == 0));
+        for k in 0..100u32 {
+            w.store(Mode::Follow(k.is_multiple_of(2)));
         }
         assert_eq!(r.load(), (Mode::Follow(false), 100));
     }
