@@ -26,6 +26,15 @@
 //!   the stack, for ~8 KB records); [`Producer::push`] writes its argument through
 //!   the slot pointer. [`Consumer::pop_with`] lends the record in place (for a
 //!   publisher that serializes it), [`Consumer::pop`] returns it by value.
+//! * **Slots on 64-byte boundaries** (each slot's size rounds up to a multiple of
+//!   64): the producer writing one slot and the consumer reading the next never
+//!   share a cache line, and a copy between a slot and a 32-byte-aligned record
+//!   avoids a 4 KB-aliasing slow path of `memcpy`: on an AMD EPYC with glibc 2.36 an
+//!   8 KB copy takes about 4.8 µs instead of 0.16 µs when `dst - src` is 1 to 31
+//!   bytes modulo 4096, which an 8-byte-aligned record next to slots 16 bytes into a
+//!   page can hit on every copy. Declaring large records `#[repr(C, align(64))]`
+//!   makes every copy through the ring aligned. The cost is memory for small
+//!   records: a ring of `u64` takes 64 bytes per record.
 //! * **Acquire/Release on the counters only.** The producer publishes a slot with a
 //!   `Release` store of `pushed` after writing it; the consumer reads `pushed` with
 //!   `Acquire` before reading the slot, and releases the slot with a `Release` store
@@ -61,8 +70,12 @@ struct SpscRing<T> {
     /// Records refused because the ring was full (written by the producer only).
     dropped: CachePadded<AtomicU64>,
     /// The slots; slot `i` holds record number `n` with `n % capacity == i`.
-    slots: Box<[UnsafeCell<MaybeUninit<T>>]>,
+    slots: Box<[Slot<T>]>,
 }
+
+/// One record's place, on a 64-byte boundary (see the module docs).
+#[repr(C, align(64))]
+struct Slot<T>(UnsafeCell<MaybeUninit<T>>);
 
 // SAFETY: the slots are the only non-`Sync` part. Slot `n % capacity` is written only
 // by the single `Producer` while `popped <= n < popped + capacity` and `n >= pushed`
@@ -85,7 +98,7 @@ unsafe impl<T: Copy + Send> Sync for SpscRing<T> {}
 pub fn spsc_ring<T: Copy + Send>(capacity: usize) -> Result<(Producer<T>, Consumer<T>), RtError> {
     let record_bytes = std::mem::size_of::<T>();
     let too_big = capacity
-        .checked_mul(record_bytes)
+        .checked_mul(std::mem::size_of::<Slot<T>>())
         .is_none_or(|b| b > isize::MAX as usize);
     if capacity == 0 || too_big {
         return Err(RtError::Capacity {
@@ -93,8 +106,8 @@ pub fn spsc_ring<T: Copy + Send>(capacity: usize) -> Result<(Producer<T>, Consum
             record_bytes,
         });
     }
-    let slots: Box<[UnsafeCell<MaybeUninit<T>>]> = (0..capacity)
-        .map(|_| UnsafeCell::new(MaybeUninit::uninit()))
+    let slots: Box<[Slot<T>]> = (0..capacity)
+        .map(|_| Slot(UnsafeCell::new(MaybeUninit::uninit())))
         .collect();
     let ring = Arc::new(SpscRing {
         pushed: CachePadded(AtomicU64::new(0)),
@@ -184,7 +197,7 @@ impl<T: Copy + Send> Producer<T> {
                 return Err(Full);
             }
         }
-        Ok(self.ring.slots[self.slot].get().cast::<T>())
+        Ok(self.ring.slots[self.slot].0.get().cast::<T>())
     }
 
     /// Publishes the record just written.
@@ -289,7 +302,7 @@ impl<T: Copy + Send> Consumer<T> {
                 return None;
             }
         }
-        Some(self.ring.slots[self.slot].get().cast::<T>().cast_const())
+        Some(self.ring.slots[self.slot].0.get().cast::<T>().cast_const())
     }
 
     /// Gives the slot just read back to the producer.
@@ -381,6 +394,14 @@ mod tests {
         assert_eq!(c.dropped(), 5);
         assert_eq!(p.pushed(), 15);
         assert_eq!(c.popped(), 15);
+    }
+
+    #[test]
+    fn slots_are_on_64_byte_boundaries() {
+        let (p, _c) = spsc_ring::<u8>(5).expect("ring");
+        assert_eq!(std::mem::size_of::<Slot<u8>>(), 64);
+        assert!(p.ring.slots.iter().all(|s| s.0.get().addr() % 64 == 0));
+        assert_eq!(std::mem::size_of::<Slot<[u8; 8192]>>(), 8192);
     }
 
     #[test]
