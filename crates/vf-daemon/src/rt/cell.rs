@@ -209,6 +209,27 @@ mod tests {
         assert_eq!(r.latest(), (&10, 3));
     }
 
+    /// Small enough for Miri (`cargo +nightly miri test -p vf-daemon --lib rt::`).
+    #[test]
+    fn a_reader_under_a_writer_sees_whole_values_in_order() {
+        const N: u64 = 2_000;
+        let (mut w, mut r) = latest_cell([0u64; 4]);
+        let writer = std::thread::spawn(move || {
+            for k in 1..=N {
+                w.store([k; 4]);
+            }
+        });
+        let mut last = 0;
+        while last < N {
+            let (v, version) = r.load();
+            assert_eq!(v, [version; 4]);
+            assert!(version >= last);
+            last = version;
+            std::thread::yield_now();
+        }
+        writer.join().expect("writer");
+    }
+
     #[test]
     fn types_with_invalid_bit_patterns_are_fine() {
         #[derive(Clone, Copy, Debug, PartialEq)]

@@ -40,6 +40,9 @@
 //! * **`unsafe` only where it is needed**: the ring's and the cell's slots
 //!   (`UnsafeCell`), and the libc calls of the timer and the scheduling; each of those
 //!   files allows `unsafe_code` for itself, with a `SAFETY:` comment on every block.
+//!   The unit tests, two-thread hand-overs of the ring and the cell included, pass
+//!   under Miri (`cargo +nightly miri test -p vf-daemon --lib rt::`, with Stacked
+//!   and Tree Borrows and several scheduling seeds).
 //! * Linux only (`clock_nanosleep`, `pthread_setaffinity_np`, `mlockall`).
 //!
 //! # Example

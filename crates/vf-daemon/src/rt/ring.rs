@@ -413,6 +413,42 @@ mod tests {
         assert!(c.is_empty() && p.is_empty());
     }
 
+    /// Small enough for Miri (`cargo +nightly miri test -p vf-daemon --lib rt::`),
+    /// which checks the slot accesses for data races and undefined behaviour.
+    #[test]
+    fn two_threads_hand_over_every_record_or_count_it() {
+        const N: u64 = 2_000;
+        let (mut p, mut c) = spsc_ring::<[u64; 3]>(7).expect("ring");
+        let producer = std::thread::spawn(move || {
+            for k in 0..N {
+                if p.push([k, !k, k.wrapping_mul(3)]).is_err() {
+                    std::thread::yield_now();
+                }
+            }
+            p
+        });
+        let mut next = 0;
+        let mut received = 0;
+        let mut check = |r: [u64; 3]| {
+            assert_eq!(r, [r[0], !r[0], r[0].wrapping_mul(3)]);
+            assert!(r[0] >= next);
+            next = r[0] + 1;
+            received += 1;
+        };
+        while !producer.is_finished() {
+            match c.pop() {
+                Some(r) => check(r),
+                None => std::thread::yield_now(),
+            }
+        }
+        let p = producer.join().expect("producer");
+        while let Some(r) = c.pop() {
+            check(r);
+        }
+        assert_eq!(received + p.dropped(), N);
+        assert_eq!(received, p.pushed());
+    }
+
     #[test]
     fn zero_sized_records_are_counted() {
         let (mut p, mut c) = spsc_ring::<()>(2).expect("ring");

@@ -405,6 +405,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(miri, ignore = "Miri does not support pthread_getattr_np")]
     fn the_stack_is_prefaulted_within_its_bounds() {
         assert_eq!(prefault_stack(DEFAULT_STACK_PREFAULT_BYTES), Ok(()));
         assert!(matches!(
