@@ -134,7 +134,7 @@ impl RtReport {
     /// One line for each request that was not applied: what, why (the errno name and
     /// the usual remedy) and what the daemon runs with instead. Empty when everything
     /// requested was applied.
-    pub fn warnings(&self) -> impl Iterator<Item = String> + '_ {
+    pub fn warnings(&self) -> impl Iterator<Item = String> {
         let scheduler = match (self.scheduler, self.settings.priority) {
             (RtOutcome::Refused { errno }, Some(p)) => Some(format!(
                 "SCHED_FIFO priority {p} {} ({}); running with the default scheduler",
