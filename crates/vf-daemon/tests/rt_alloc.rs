@@ -12,9 +12,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use vf_daemon::rt::{CycleStats, LatenessHistogram, PeriodicTimer, latest_cell, now_ns, spsc_ring};
 
-#[path = "../../vf-core/tests/common/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::allocations;
+use vf_testkit::alloc::{CountingAllocator, allocations};
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 const ITERATIONS: u64 = 10_000;
 
