@@ -49,7 +49,7 @@
 //!   tool frame that vf-core keeps for its Jacobian (it follows from the pose).
 //! * **`boot_id`.** Not in the brief's header list: a nonzero id per daemon run, so a
 //!   client can tell a restarted daemon (whose `seq` starts at 0 again) from an old
-//!   record. `ipc::DaemonPorts::publish_state` stamps it.
+//!   record. [`crate::ipc::DaemonPorts::publish_state`] stamps it.
 //! * **Times.** Daemon times are integer ns of `CLOCK_MONOTONIC` (exact, comparable
 //!   across processes on one machine); the backend's clock stays `f64` seconds as in
 //!   vf-core. Quaternions are `x, y, z, w`.
