@@ -314,6 +314,8 @@ const CODES: &[(&str, &str, u32)] = &[
     ("SafetyCode", "MeasurementStale", 2),
     ("SafetyCode", "BackendFault", 3),
     ("SafetyCode", "ControllerFault", 4),
+    ("SafetyCode", "CommandRejected", 5),
+    ("SafetyCode", "NoLease", 6),
     ("RequestKind", "Enable", 1),
     ("RequestKind", "Disable", 2),
     ("RequestKind", "SetMode", 3),

@@ -266,6 +266,11 @@ wire_code! {
         BackendFault = 3,
         /// The controller is in FAULT.
         ControllerFault = 4,
+        /// The lease holder's newest command was rejected (not finite, over a bound,
+        /// wrong mode): the robot holds until a valid one arrives.
+        CommandRejected = 5,
+        /// Nobody holds the lease: motion is disabled.
+        NoLease = 6,
     }
 }
 

@@ -1,0 +1,159 @@
+//! The daemon's configuration: what `vfd run` takes on its command line, checked
+//! before anything starts.
+
+use std::path::PathBuf;
+
+use vf_core::controller::QpBackend;
+
+use crate::rt::RtSettings;
+
+/// The operator's mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Hands-on cooperative control: the force on the handle.
+    HandsOn,
+    /// Teleoperation: a joystick deflection (`servo_cv`).
+    Teleop,
+}
+
+/// Where the hands-on force comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ForceSource {
+    /// The robot's own handle sensor (the simulator's, as on the paper's robot): the
+    /// daemon reads it from the measurement; the lease holder must still show that
+    /// it is alive (any message: a hand force, a ping).
+    RobotSensor,
+    /// An external sensor: the lease holder publishes `servo_cf` records.
+    ServoCf,
+}
+
+/// Which robot the loop drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendKind {
+    /// vf-sim's rapier robot on its own thread, in real time.
+    Sim,
+    /// The ideal robot (`q += dq`, no dynamics): for tests of the daemon itself.
+    Kinematic,
+}
+
+/// Everything `vfd run` needs (SI units).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DaemonConfig {
+    /// The scene file (robot, tool, anatomy, path, settings).
+    pub scene: PathBuf,
+    /// Control rate, Hz (overrides the scene's `controller.rate_hz`). Default 1000.
+    pub rate_hz: f64,
+    /// The operator's mode at start-up. Default hands-on.
+    pub mode: Mode,
+    /// Where the hands-on force comes from. Default the robot's sensor.
+    pub force_source: ForceSource,
+    /// The QP backend. Default dense.
+    pub qp_backend: QpBackend,
+    /// The robot. Default the simulator.
+    pub backend: BackendKind,
+    /// The service prefix; `None`: `vf/<robot name>/`.
+    pub prefix: Option<String>,
+    /// A lease holder that sends nothing for this long makes the robot hold (s).
+    /// Default 0.1.
+    pub command_timeout_s: f64,
+    /// A lease holder silent for this long loses the lease and the robot is disabled
+    /// (s, >= `command_timeout_s`). Default 1.
+    pub lease_timeout_s: f64,
+    /// A measurement whose `seq` has not increased for this long makes the robot hold
+    /// (s). Default 0.02.
+    pub measurement_timeout_s: f64,
+    /// Largest accepted `servo_cf` and simulated hand force, N. Default 20.
+    pub max_force_n: f64,
+    /// Largest accepted `servo_cv` deflection per axis (full deflection is 1). Default
+    /// 1.
+    pub max_deflection: f64,
+    /// Real-time scheduling of the control thread.
+    pub rt: RtSettings,
+    /// Seed of the simulator's noise.
+    pub seed: u64,
+    /// Stop after this long (s); `None`: until SIGINT/SIGTERM.
+    pub duration_s: Option<f64>,
+}
+
+impl DaemonConfig {
+    /// The defaults on `scene`.
+    pub fn new(scene: impl Into<PathBuf>) -> Self {
+        Self {
+            scene: scene.into(),
+            rate_hz: 1000.0,
+            mode: Mode::HandsOn,
+            force_source: ForceSource::RobotSensor,
+            qp_backend: QpBackend::Dense,
+            backend: BackendKind::Sim,
+            prefix: None,
+            command_timeout_s: 0.1,
+            lease_timeout_s: 1.0,
+            measurement_timeout_s: 0.02,
+            max_force_n: 20.0,
+            max_deflection: 1.0,
+            rt: RtSettings::default(),
+            seed: 2005,
+            duration_s: None,
+        }
+    }
+
+    /// Checks every value; the error names the option.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = |option: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError {
+                    option,
+                    value: value.to_string(),
+                    reason: "must be finite and > 0",
+                })
+            }
+        };
+        positive("--rate", self.rate_hz)?;
+        if !(1.0..=20_000.0).contains(&self.rate_hz) {
+            return Err(ConfigError {
+                option: "--rate",
+                value: self.rate_hz.to_string(),
+                reason: "must be within 1 ..= 20000 Hz",
+            });
+        }
+        positive("--command-timeout", self.command_timeout_s)?;
+        positive("--lease-timeout", self.lease_timeout_s)?;
+        positive("--measurement-timeout", self.measurement_timeout_s)?;
+        positive("--max-force", self.max_force_n)?;
+        positive("--max-deflection", self.max_deflection)?;
+        if self.lease_timeout_s < self.command_timeout_s {
+            return Err(ConfigError {
+                option: "--lease-timeout",
+                value: self.lease_timeout_s.to_string(),
+                reason: "must be >= --command-timeout",
+            });
+        }
+        if let Some(d) = self.duration_s {
+            positive("--duration", d)?;
+        }
+        self.rt.validate().map_err(|e| ConfigError {
+            option: "--priority/--cpu",
+            value: e.to_string(),
+            reason: "out of range",
+        })
+    }
+
+    /// The control period, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+}
+
+/// A configuration value out of range.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{option} = {value}: {reason}")]
+pub struct ConfigError {
+    /// The command-line option.
+    pub option: &'static str,
+    /// Its value as given.
+    pub value: String,
+    /// What it must satisfy.
+    pub reason: &'static str,
+}

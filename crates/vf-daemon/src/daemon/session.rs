@@ -1,0 +1,553 @@
+//! The command lease and the request and command policy, as the IO thread applies it.
+//!
+//! Pure logic on the wire records and a clock value passed in (ns, `CLOCK_MONOTONIC`),
+//! so that it is tested without shared memory and replayed exactly. The IO thread
+//! hands its result to the control thread as an [`Intent`] (what the clients want:
+//! enabled or not, the mode, the gains, who holds the lease and when it was last
+//! heard) and [`InputSample`]s (the lease holder's newest command, valid or not).
+//!
+//! # Decisions
+//!
+//! * **One commanding client.** The first client to `enable` takes the command lease;
+//!   it keeps it until it disables, or until it has sent nothing (no command, no hand
+//!   force, no request) for `lease_timeout`. Then the lease is free and motion is
+//!   disabled: the next client to enable takes over. Another client's `enable`,
+//!   `disable`, `mode` and `gains` requests are rejected with `LeaseHeld` (the
+//!   holder's id in `detail_u64`), its commands are rejected and counted
+//!   (`NotLeaseHolder`, its id in the state's `last_rejected_client`). `ping` is
+//!   answered for everybody and keeps a holder's lease alive.
+//! * **No lease, no motion.** Commands while nobody holds the lease are rejected
+//!   (`Disabled`); so are commands from the holder in the wrong mode (`servo_cv` in
+//!   hands-on mode, `servo_cf` in teleoperation or when the hands-on force comes from
+//!   the robot's own sensor).
+//! * **A bad command holds at once.** A holder's command that is not finite or over a
+//!   bound is rejected and also handed to the control thread as an invalid sample, so
+//!   the robot holds (`SafetyCode::CommandRejected`) instead of continuing on the
+//!   previous command until the watchdog.
+//! * **Sequence numbers.** A holder's command whose `seq` is not above the last
+//!   accepted one of its kind is rejected (`StaleSeq`): a delayed duplicate never
+//!   overrides a newer command. A new lease starts the count afresh.
+//! * **The simulated hand is the world, not a command.** `sim/hand_force` records are
+//!   accepted from the lease holder only (the operator process that enabled), bounded
+//!   like `servo_cf`; a hand that falls silent for `command_timeout` lets go (zero
+//!   force).
+//! * **Gains.** Admittance `k` in `(0, 0.1]` m/(N·s), teleoperation speed in
+//!   `(0, 0.1]` m/s, `k_r` in `[0, 1]` (dimensionless, eq. 4); NaN leaves a gain as it
+//!   is. Only path 0 exists (a scene has one path).
+
+use crate::wire::{
+    CommandRejectCode, CommandStatusWire, FieldCode, ForceCommand, GAIN_ADMITTANCE,
+    GAIN_PATH_ATTRACTION, GAIN_TELEOP_SPEED, HandForce, ModeCode, OperatingStateCode,
+    REQUEST_VERSION, RejectReason, Request, RequestKind, Response, VelocityCommand,
+};
+
+use super::config::{DaemonConfig, ForceSource, Mode};
+
+/// What the clients want, as the IO thread hands it to the control thread.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intent {
+    /// A client holds the lease and motion is enabled.
+    pub enabled: bool,
+    /// Increases with every accepted `enable` (the control thread re-enables the
+    /// controller, out of FAULT too, when it changes).
+    pub enable_epoch: u64,
+    /// The mode.
+    pub mode: Mode,
+    /// Admittance `k`, m/(N·s).
+    pub admittance_gain: f64,
+    /// Teleoperation speed at full deflection, m/s.
+    pub teleop_gain: f64,
+    /// `k_r` of eq. (4), dimensionless.
+    pub k_r: f64,
+    /// Increases when a gain changes.
+    pub gains_epoch: u64,
+    /// The lease holder (0: none).
+    pub lease_holder: u64,
+    /// When the holder was last heard (ns, daemon clock).
+    pub holder_seen_ns: u64,
+    /// The command counters for the state record.
+    pub commands: CommandStatusWire,
+}
+
+/// The lease holder's newest command, as the control thread takes it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InputSample {
+    /// 0: nothing yet; increases with every sample.
+    pub serial: u64,
+    /// `servo_cf` force (tool frame, N) or `servo_cv` deflection (tool frame).
+    pub value: [f64; 3],
+    /// The sample is a command of this kind.
+    pub kind: InputKind,
+    /// False: the holder's newest command was rejected (hold).
+    pub valid: bool,
+    /// When the IO thread received it (ns, daemon clock).
+    pub received_ns: u64,
+}
+
+/// The kind of an [`InputSample`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputKind {
+    /// No command yet.
+    None,
+    /// `servo_cf`: a hands-on force from an external sensor.
+    Force,
+    /// `servo_cv`: a teleoperation deflection.
+    Velocity,
+}
+
+impl InputSample {
+    /// Nothing received.
+    pub const NONE: Self = Self {
+        serial: 0,
+        value: [0.0; 3],
+        kind: InputKind::None,
+        valid: false,
+        received_ns: 0,
+    };
+}
+
+/// The simulated hand's newest force (robot frame, N).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HandSample {
+    /// 0: nothing yet.
+    pub serial: u64,
+    /// Force on the handle, robot frame, N.
+    pub force_robot_n: [f64; 3],
+    /// When the IO thread received it (ns, daemon clock).
+    pub received_ns: u64,
+}
+
+impl HandSample {
+    /// No hand.
+    pub const NONE: Self = Self {
+        serial: 0,
+        force_robot_n: [0.0; 3],
+        received_ns: 0,
+    };
+}
+
+/// The limits the session checks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SessionLimits {
+    /// A silent holder loses the lease after this long (ns).
+    pub lease_timeout_ns: u64,
+    /// Largest accepted force, N (norm).
+    pub max_force_n: f64,
+    /// Largest accepted deflection per axis.
+    pub max_deflection: f64,
+    /// Where the hands-on force comes from.
+    pub force_source: ForceSource,
+}
+
+impl SessionLimits {
+    /// The limits of `config`.
+    pub fn from_config(config: &DaemonConfig) -> Self {
+        Self {
+            lease_timeout_ns: (config.lease_timeout_s * 1e9) as u64,
+            max_force_n: config.max_force_n,
+            max_deflection: config.max_deflection,
+            force_source: config.force_source,
+        }
+    }
+}
+
+/// The session: the lease, the mode and gains, the command counters.
+#[derive(Clone, Debug)]
+pub struct Session {
+    limits: SessionLimits,
+    intent: Intent,
+    last_force_seq: u64,
+    last_velocity_seq: u64,
+    last_hand_seq: u64,
+    serial: u64,
+    operating_state: OperatingStateCode,
+    leases_expired: u64,
+}
+
+/// What a command record did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CommandOutcome {
+    /// Taken: hand this sample to the control thread.
+    Accepted(InputSample),
+    /// Rejected from the holder: hand this invalid sample to the control thread
+    /// (hold).
+    RejectedHolder(InputSample),
+    /// Rejected from someone else (or with no lease): counted only.
+    Rejected,
+}
+
+impl Session {
+    /// A session with no lease, in `mode`, with the scene's gains.
+    pub fn new(limits: SessionLimits, mode: Mode, admittance: f64, teleop: f64, k_r: f64) -> Self {
+        Self {
+            limits,
+            intent: Intent {
+                enabled: false,
+                enable_epoch: 0,
+                mode,
+                admittance_gain: admittance,
+                teleop_gain: teleop,
+                k_r,
+                gains_epoch: 0,
+                lease_holder: 0,
+                holder_seen_ns: 0,
+                commands: CommandStatusWire::ZERO,
+            },
+            last_force_seq: 0,
+            last_velocity_seq: 0,
+            last_hand_seq: 0,
+            serial: 0,
+            operating_state: OperatingStateCode::Disabled,
+            leases_expired: 0,
+        }
+    }
+
+    /// The intent to hand to the control thread.
+    pub fn intent(&self) -> &Intent {
+        &self.intent
+    }
+
+    /// Leases that ended because their holder fell silent.
+    pub fn leases_expired(&self) -> u64 {
+        self.leases_expired
+    }
+
+    /// Tells the session the operating state the control thread last published
+    /// (echoed in responses).
+    pub fn observe_operating_state(&mut self, state: OperatingStateCode) {
+        self.operating_state = state;
+    }
+
+    /// The lease watchdog: a holder silent for the lease timeout loses the lease and
+    /// motion is disabled. Returns true when it expired now.
+    pub fn tick(&mut self, now_ns: u64) -> bool {
+        let i = &mut self.intent;
+        if i.lease_holder != 0
+            && now_ns.saturating_sub(i.holder_seen_ns) > self.limits.lease_timeout_ns
+        {
+            i.lease_holder = 0;
+            i.enabled = false;
+            i.commands.lease_holder = 0;
+            self.leases_expired += 1;
+            return true;
+        }
+        false
+    }
+
+    fn heard(&mut self, client: u64, now_ns: u64) {
+        if client != 0 && client == self.intent.lease_holder {
+            self.intent.holder_seen_ns = now_ns;
+        }
+    }
+
+    fn response(&self, mut r: Response, now_ns: u64) -> Response {
+        r.operating_state = self.operating_state.code();
+        r.mode = mode_code(self.intent.mode).code();
+        r.path_index = 0;
+        r.lease_holder = self.intent.lease_holder;
+        r.time_ns = now_ns;
+        r
+    }
+
+    fn reject(&self, req: &Request, reason: RejectReason, now_ns: u64) -> Response {
+        let mut r = Response::reject(req, reason);
+        if reason == RejectReason::LeaseHeld {
+            r.detail_u64 = self.intent.lease_holder;
+        }
+        self.response(r, now_ns)
+    }
+
+    fn bad_value(&self, req: &Request, field: FieldCode, value: f64, now_ns: u64) -> Response {
+        let mut r = Response::reject(req, RejectReason::BadValue);
+        r.field = field.code();
+        r.detail_f64 = value;
+        self.response(r, now_ns)
+    }
+
+    /// Answers one `control` request.
+    pub fn on_request(&mut self, req: &Request, now_ns: u64) -> Response {
+        if req.version != REQUEST_VERSION {
+            let mut r = self.reject(req, RejectReason::WrongVersion, now_ns);
+            r.detail_u64 = u64::from(REQUEST_VERSION);
+            return r;
+        }
+        if req.client_id == 0 {
+            return self.bad_value(req, FieldCode::ClientId, 0.0, now_ns);
+        }
+        self.heard(req.client_id, now_ns);
+        let Ok(kind) = req.kind() else {
+            let mut r = self.reject(req, RejectReason::UnknownKind, now_ns);
+            r.detail_u64 = u64::from(req.kind);
+            return r;
+        };
+        let holder = self.intent.lease_holder;
+        let other_holds = holder != 0 && holder != req.client_id;
+        match kind {
+            RequestKind::Ping => self.response(Response::accept(req), now_ns),
+            _ if other_holds => self.reject(req, RejectReason::LeaseHeld, now_ns),
+            RequestKind::Enable => {
+                let i = &mut self.intent;
+                if i.lease_holder != req.client_id {
+                    // A new lease: its commands count their sequence afresh.
+                    self.last_force_seq = 0;
+                    self.last_velocity_seq = 0;
+                    self.last_hand_seq = 0;
+                }
+                i.lease_holder = req.client_id;
+                i.commands.lease_holder = req.client_id;
+                i.holder_seen_ns = now_ns;
+                i.enabled = true;
+                i.enable_epoch += 1;
+                self.response(Response::accept(req), now_ns)
+            }
+            RequestKind::Disable => {
+                let i = &mut self.intent;
+                i.lease_holder = 0;
+                i.commands.lease_holder = 0;
+                i.enabled = false;
+                self.response(Response::accept(req), now_ns)
+            }
+            RequestKind::SetMode => match ModeCode::from_code(req.mode) {
+                Ok(m) => {
+                    self.intent.mode = match m {
+                        ModeCode::HandsOn => Mode::HandsOn,
+                        ModeCode::Teleop => Mode::Teleop,
+                    };
+                    self.response(Response::accept(req), now_ns)
+                }
+                Err(_) => self.bad_value(req, FieldCode::Mode, f64::from(req.mode), now_ns),
+            },
+            RequestKind::SetPath => {
+                if req.path_index == 0 {
+                    self.response(Response::accept(req), now_ns)
+                } else {
+                    self.bad_value(
+                        req,
+                        FieldCode::PathIndex,
+                        f64::from(req.path_index),
+                        now_ns,
+                    )
+                }
+            }
+            RequestKind::SetGains => self.set_gains(req, now_ns),
+        }
+    }
+
+    fn set_gains(&mut self, req: &Request, now_ns: u64) -> Response {
+        let g = req.gains;
+        let checks = [
+            (GAIN_ADMITTANCE, FieldCode::AdmittanceGain, 0.0, 0.1, false),
+            (GAIN_TELEOP_SPEED, FieldCode::TeleopSpeed, 0.0, 0.1, false),
+            (GAIN_PATH_ATTRACTION, FieldCode::PathAttraction, 0.0, 1.0, true),
+        ];
+        for (index, field, lo, hi, lo_inclusive) in checks {
+            let v = g[index];
+            if v.is_nan() {
+                continue;
+            }
+            let above_lo = if lo_inclusive { v >= lo } else { v > lo };
+            if !(v.is_finite() && above_lo && v <= hi) {
+                return self.bad_value(req, field, v, now_ns);
+            }
+        }
+        let i = &mut self.intent;
+        let mut changed = false;
+        for (slot, v) in [
+            (&mut i.admittance_gain, g[GAIN_ADMITTANCE]),
+            (&mut i.teleop_gain, g[GAIN_TELEOP_SPEED]),
+            (&mut i.k_r, g[GAIN_PATH_ATTRACTION]),
+        ] {
+            if !v.is_nan() && *slot != v {
+                *slot = v;
+                changed = true;
+            }
+        }
+        if changed {
+            i.gains_epoch += 1;
+        }
+        self.response(Response::accept(req), now_ns)
+    }
+
+    fn count_reject(&mut self, client: u64, why: CommandRejectCode) {
+        let c = &mut self.intent.commands;
+        c.rejected += 1;
+        c.last_reject_reason = why.code();
+        c.last_rejected_client = client;
+    }
+
+    /// The common checks of a command record: version, lease, mode, seq. `Ok` when it
+    /// may be validated further.
+    fn admit(
+        &mut self,
+        version_ok: bool,
+        client: u64,
+        seq: u64,
+        last_seq: u64,
+        mode_ok: bool,
+        now_ns: u64,
+    ) -> Result<(), (CommandRejectCode, bool)> {
+        let holder = self.intent.lease_holder;
+        let is_holder = holder != 0 && client == holder;
+        self.heard(client, now_ns);
+        if !version_ok {
+            return Err((CommandRejectCode::WrongVersion, is_holder));
+        }
+        if holder == 0 {
+            return Err((CommandRejectCode::Disabled, false));
+        }
+        if !is_holder {
+            return Err((CommandRejectCode::NotLeaseHolder, false));
+        }
+        if !mode_ok {
+            return Err((CommandRejectCode::WrongMode, true));
+        }
+        if seq <= last_seq {
+            // A stale duplicate is dropped without holding: a newer command is in.
+            return Err((CommandRejectCode::StaleSeq, false));
+        }
+        Ok(())
+    }
+
+    fn outcome(
+        &mut self,
+        client: u64,
+        result: Result<[f64; 3], (CommandRejectCode, bool)>,
+        kind: InputKind,
+        now_ns: u64,
+    ) -> CommandOutcome {
+        self.serial += 1;
+        let mut sample = InputSample {
+            serial: self.serial,
+            value: [0.0; 3],
+            kind,
+            valid: false,
+            received_ns: now_ns,
+        };
+        match result {
+            Ok(v) => {
+                self.intent.commands.accepted += 1;
+                sample.value = v;
+                sample.valid = true;
+                CommandOutcome::Accepted(sample)
+            }
+            Err((why, holder)) => {
+                self.count_reject(client, why);
+                if holder {
+                    CommandOutcome::RejectedHolder(sample)
+                } else {
+                    CommandOutcome::Rejected
+                }
+            }
+        }
+    }
+
+    /// A `servo_cf` record.
+    pub fn on_force(&mut self, c: &ForceCommand, now_ns: u64) -> CommandOutcome {
+        let mode_ok = self.intent.mode == Mode::HandsOn
+            && self.limits.force_source == ForceSource::ServoCf;
+        let admitted = self.admit(
+            c.version == crate::wire::FORCE_COMMAND_VERSION,
+            c.client_id,
+            c.seq,
+            self.last_force_seq,
+            mode_ok,
+            now_ns,
+        );
+        let result = admitted.and_then(|()| {
+            let all = c.force_tool_n.iter().chain(&c.torque_tool_nm);
+            if !all.clone().all(|x| x.is_finite()) {
+                return Err((CommandRejectCode::NotFinite, true));
+            }
+            if norm(&c.force_tool_n) > self.limits.max_force_n {
+                return Err((CommandRejectCode::ForceOverBound, true));
+            }
+            Ok(c.force_tool_n)
+        });
+        if result.is_ok() {
+            self.last_force_seq = c.seq;
+        }
+        self.outcome(c.client_id, result, InputKind::Force, now_ns)
+    }
+
+    /// A `servo_cv` record.
+    pub fn on_velocity(&mut self, c: &VelocityCommand, now_ns: u64) -> CommandOutcome {
+        let mode_ok = self.intent.mode == Mode::Teleop;
+        let admitted = self.admit(
+            c.version == crate::wire::VELOCITY_COMMAND_VERSION,
+            c.client_id,
+            c.seq,
+            self.last_velocity_seq,
+            mode_ok,
+            now_ns,
+        );
+        let result = admitted.and_then(|()| {
+            let all = c.linear_tool.iter().chain(&c.angular_tool);
+            if !all.clone().all(|x| x.is_finite()) {
+                return Err((CommandRejectCode::NotFinite, true));
+            }
+            let over = c.linear_tool.iter().any(|x| x.abs() > self.limits.max_deflection);
+            let rotates = c.angular_tool.iter().any(|x| *x != 0.0);
+            if over || rotates {
+                return Err((CommandRejectCode::VelocityOverBound, true));
+            }
+            Ok(c.linear_tool)
+        });
+        if result.is_ok() {
+            self.last_velocity_seq = c.seq;
+        }
+        self.outcome(c.client_id, result, InputKind::Velocity, now_ns)
+    }
+
+    /// A `sim/hand_force` record: `Some` with the hand's new force when taken. A
+    /// rejected one from the holder lets go (zero force) and is counted.
+    pub fn on_hand_force(&mut self, c: &HandForce, now_ns: u64) -> Option<HandSample> {
+        let admitted = self.admit(
+            c.version == crate::wire::HAND_FORCE_VERSION,
+            c.client_id,
+            c.seq,
+            self.last_hand_seq,
+            true,
+            now_ns,
+        );
+        let result = admitted.and_then(|()| {
+            if !c.force_robot_n.iter().all(|x| x.is_finite()) {
+                return Err((CommandRejectCode::NotFinite, true));
+            }
+            if norm(&c.force_robot_n) > self.limits.max_force_n {
+                return Err((CommandRejectCode::ForceOverBound, true));
+            }
+            Ok(c.force_robot_n)
+        });
+        self.serial += 1;
+        match result {
+            Ok(f) => {
+                self.last_hand_seq = c.seq;
+                Some(HandSample {
+                    serial: self.serial,
+                    force_robot_n: f,
+                    received_ns: now_ns,
+                })
+            }
+            Err((why, holder)) => {
+                self.count_reject(c.client_id, why);
+                holder.then_some(HandSample {
+                    serial: self.serial,
+                    force_robot_n: [0.0; 3],
+                    received_ns: now_ns,
+                })
+            }
+        }
+    }
+}
+
+fn norm(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// The wire code of a mode.
+pub fn mode_code(mode: Mode) -> ModeCode {
+    match mode {
+        Mode::HandsOn => ModeCode::HandsOn,
+        Mode::Teleop => ModeCode::Teleop,
+    }
+}
