@@ -49,19 +49,28 @@
 //!   handling disabled: neither the daemon's nor a client's process gets handlers it
 //!   did not ask for.
 //!
-//! # Heap use after warm-up (the test `ipc_alloc`, counting allocator)
+//! # Heap use after warm-up (the test `ipc_alloc`)
 //!
-//! Measured with iceoryx2 0.10.0, one daemon and one client attached, after 200 warm-up
-//! cycles, per call:
+//! Measured with iceoryx2 0.10.0 and a per-thread counting global allocator: one
+//! daemon (its own thread, a 1 ms cycle) and one client attached, 200 warm-up cycles,
+//! then 1000 cycles; every call of a kind allocated the same:
 //!
-//! | call | allocations | bytes |
+//! | call | allocations per call | bytes per call |
 //! |---|---|---|
-//! | `DaemonPorts::publish_state` (5 loans + writes + sends, 1 notify) | see `ipc_alloc` | |
-//! | `DaemonPorts::receive_force` (one record waiting) | | |
-//! | `DaemonPorts::poll_requests` (one request) | | |
-//! | `Client::wait_state` / `latest_state` | | |
-//! | `Client::send_force` | | |
-//! | `Client::ping` (request, wait, response) | | |
+//! | [`DaemonPorts::publish_state`] (5 loans, writes and sends, 1 notify) | 5 | 520 |
+//! | [`DaemonPorts::receive_force`] (a record waiting, or none) | 0 | 0 |
+//! | [`DaemonPorts::poll_requests`], one request served | 2 | 128 |
+//! | [`DaemonPorts::poll_requests`], nothing pending | 0 | 0 |
+//! | [`Client::wait_state`], [`Client::latest_state`] | 0 | 0 |
+//! | [`Client::send_force`] | 1 | 104 |
+//! | [`Client::ping`] (send, wait, receive the response) | 1 | 104 |
+//!
+//! Every loan of a sample allocates its shared state (`ChunkMutSharedState::new`: an
+//! `Arc` of 104 bytes with `ipc_threadsafe`; the plain `ipc` flavour allocates an `Rc`
+//! there instead, by its source); a response loan adds 24 bytes. Receiving, waiting on
+//! an event and notifying allocate nothing. So publishing does allocate a little, as
+//! the design assumed: the control thread never calls iceoryx2, its IO thread does.
+//! The test asserts these figures, so an iceoryx2 upgrade that changes them shows.
 
 mod client;
 mod clock;
