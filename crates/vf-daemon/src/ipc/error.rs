@@ -30,7 +30,7 @@ pub enum IpcError {
     },
     /// Another daemon is alive on this prefix.
     #[error(
-        "another daemon already serves '{prefix}' ({}): its presence service '{prefix}daemon' exists and its node is alive; stop it or give this daemon another prefix",
+        "another daemon already serves '{prefix}' ({}): its presence service '{prefix}daemon' exists with a live (or starting, or stopping) node; stop it, or wait until it has stopped, or give this daemon another prefix",
         pid_text(*.pid)
     )]
     DaemonRunning {

@@ -85,6 +85,13 @@ mod services;
 pub(crate) type Svc = iceoryx2::service::ipc_threadsafe::Service;
 
 pub use client::{Client, ClientOptions, ClientStats, Gains};
+
+// Both sides move between threads (see the decisions above).
+const _: () = {
+    const fn assert_send<T: Send>() {}
+    assert_send::<DaemonPorts>();
+    assert_send::<Client>();
+};
 pub use clock::{monotonic_ns, random_id};
 pub use daemon::{DaemonOptions, DaemonPortStats, DaemonPorts, MAX_DRAIN, MAX_REQUESTS_PER_POLL};
 pub use error::IpcError;
