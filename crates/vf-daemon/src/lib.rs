@@ -9,7 +9,11 @@
 //! | [`rt`] | real-time primitives: the period timer, scheduling, lock-free hand-offs |
 //! | [`wire`] | the `#[repr(C)]` payloads of every service, versioned |
 //! | [`ipc`] | the iceoryx2 services (CRTK names) and the client library |
+//! | [`daemon`] | the control and IO threads, the lease and safety policy, start and stop |
+//! | [`operator`] | `vfd operator`: the simulated operator as a client process |
 
+pub mod daemon;
 pub mod ipc;
+pub mod operator;
 pub mod rt;
 pub mod wire;

@@ -96,6 +96,7 @@ mod file;
 mod load;
 mod path_checks;
 mod poses;
+pub mod report;
 pub mod reregister;
 mod sweep;
 mod warning;
@@ -124,6 +125,7 @@ pub use path_checks::{
     ClosePathPoints, PATH_CHECK_STEP_M, PATH_DEVIATION_FRACTION, PATH_POINT_MIN_SPACING_FRACTION,
 };
 pub use poses::{EntryPose, EntryPoseOptions, entry_pose};
+pub use report::{JointUse, MeshClearance, ReportError, SceneReport};
 pub use sweep::{MAX_SWEEP_MESHES, SweepError, SweepOptions, SweepStep, sweep_path};
 pub use warning::{SceneWarning, SceneWarningKind};
 

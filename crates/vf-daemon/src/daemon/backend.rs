@@ -20,7 +20,11 @@ impl DaemonBackend {
     /// the simulator's hand input; for the ideal robot, its handle sensor reads the
     /// force in the tool frame (`r_robot_tool`: the tool's orientation).
     /// Allocation-free.
-    pub fn set_hand_force(&mut self, force_robot_n: Vector3<f64>, r_robot_tool: &UnitQuaternion<f64>) {
+    pub fn set_hand_force(
+        &mut self,
+        force_robot_n: Vector3<f64>,
+        r_robot_tool: &UnitQuaternion<f64>,
+    ) {
         match self {
             Self::Sim(s) => s.set_input(SimInput {
                 hand_force_robot_n: force_robot_n,

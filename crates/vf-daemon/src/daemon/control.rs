@@ -29,8 +29,8 @@ use vf_core::scene::Scene;
 
 use crate::rt::{CellReader, CellWriter, CycleStats, Producer, Tick, now_ns};
 use crate::wire::{
-    CartesianPose, FixtureState, HISTOGRAM_BINS, JointState, LimiterCode,
-    OperatingStateCode, OperatingStateMsg, SafetyCode, flag,
+    CartesianPose, FixtureState, HISTOGRAM_BINS, JointState, LimiterCode, OperatingStateCode,
+    OperatingStateMsg, SafetyCode, flag,
 };
 
 use super::backend::DaemonBackend;
@@ -127,7 +127,8 @@ pub struct Summary {
 }
 
 impl Summary {
-    fn new(period_ns: u64) -> Self {
+    /// Nothing done yet, for a loop of period `period_ns`.
+    pub fn new(period_ns: u64) -> Self {
         Self {
             cycles: 0,
             operating_state: OperatingStateCode::Disabled,
@@ -328,7 +329,14 @@ impl ControlThread {
                     self.summary.stale_reads += 1;
                 }
                 let stale = now.saturating_sub(self.last_fresh_ns) > self.timeouts.measurement_ns;
-                (Some(m), if stale { SafetyCode::MeasurementStale } else { SafetyCode::None })
+                (
+                    Some(m),
+                    if stale {
+                        SafetyCode::MeasurementStale
+                    } else {
+                        SafetyCode::None
+                    },
+                )
             }
             Err(LoopError::Read(_) | LoopError::Write(_) | LoopError::NoMeasurement) => {
                 self.summary.backend_errors += 1;
@@ -347,7 +355,9 @@ impl ControlThread {
             return (hold, SafetyCode::CommandTimeout);
         }
         let wanted = match (intent.mode, self.force_source) {
-            (Mode::HandsOn, ForceSource::RobotSensor) => return (LoopInput::ForceSensor, SafetyCode::None),
+            (Mode::HandsOn, ForceSource::RobotSensor) => {
+                return (LoopInput::ForceSensor, SafetyCode::None);
+            }
             (Mode::HandsOn, ForceSource::ServoCf) => InputKind::Force,
             (Mode::Teleop, _) => InputKind::Velocity,
         };
@@ -372,7 +382,8 @@ impl ControlThread {
     /// The simulated hand: its newest force while fresh, else none.
     fn apply_hand(&mut self, now: u64, measured: Option<&MeasuredState>) {
         let hand = *self.ports.hand.latest().0;
-        let fresh = hand.serial != 0 && now.saturating_sub(hand.received_ns) <= self.timeouts.command_ns;
+        let fresh =
+            hand.serial != 0 && now.saturating_sub(hand.received_ns) <= self.timeouts.command_ns;
         let force = if fresh {
             Vector3::from(hand.force_robot_n)
         } else {
@@ -386,7 +397,13 @@ impl ControlThread {
     }
 
     /// Fills this cycle's records in place.
-    fn fill(&mut self, tick: &Tick, intent: &Intent, measured: Option<&MeasuredState>, safety: SafetyCode) {
+    fn fill(
+        &mut self,
+        tick: &Tick,
+        intent: &Intent,
+        measured: Option<&MeasuredState>,
+        safety: SafetyCode,
+    ) {
         let report: &StepReport = self.cycle.controller().report();
         let dof = self.scene.robot.dof();
         let r = &mut *self.record;
@@ -422,7 +439,11 @@ impl ControlThread {
         if let (Some(m), Some(p)) = (measured, self.previous) {
             let dt = m.time_s - p.time_s;
             for i in 0..dof {
-                r.measured.velocity[i] = if dt > 0.0 { (m.q[i] - p.q[i]) / dt } else { 0.0 };
+                r.measured.velocity[i] = if dt > 0.0 {
+                    (m.q[i] - p.q[i]) / dt
+                } else {
+                    0.0
+                };
             }
         }
         r.setpoint.dof = dof as u32;
@@ -532,7 +553,11 @@ impl ControlThread {
 }
 
 fn now_ns_since(now: u64, then: u64) -> u64 {
-    if then == 0 { u64::MAX } else { now.saturating_sub(then) }
+    if then == 0 {
+        u64::MAX
+    } else {
+        now.saturating_sub(then)
+    }
 }
 
 fn copy_joints(out: &mut [f64; MAX_DOF], q: &JointVector, dof: usize) {

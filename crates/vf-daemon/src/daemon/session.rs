@@ -12,10 +12,13 @@
 //!   it keeps it until it disables, or until it has sent nothing (no command, no hand
 //!   force, no request) for `lease_timeout`. Then the lease is free and motion is
 //!   disabled: the next client to enable takes over. Another client's `enable`,
-//!   `disable`, `mode` and `gains` requests are rejected with `LeaseHeld` (the
-//!   holder's id in `detail_u64`), its commands are rejected and counted
-//!   (`NotLeaseHolder`, its id in the state's `last_rejected_client`). `ping` is
-//!   answered for everybody and keeps a holder's lease alive.
+//!   `mode`, `path` and `gains` requests are rejected with `LeaseHeld` (the holder's
+//!   id in `detail_u64`), its commands are rejected and counted (`NotLeaseHolder`,
+//!   its id in the state's `last_rejected_client`). `ping` is answered for everybody
+//!   and keeps a holder's lease alive. `disable` is served for everybody: any client
+//!   can stop the robot (and the lease is then free).
+//! * **FAULT.** In FAULT only `enable` (which leaves it), `disable` and `ping` are
+//!   served; `mode`, `path` and `gains` are answered `FaultNeedsEnable`.
 //! * **No lease, no motion.** Commands while nobody holds the lease are rejected
 //!   (`Disabled`); so are commands from the holder in the wrong mode (`servo_cv` in
 //!   hands-on mode, `servo_cf` in teleoperation or when the hands-on force comes from
@@ -282,9 +285,21 @@ impl Session {
         };
         let holder = self.intent.lease_holder;
         let other_holds = holder != 0 && holder != req.client_id;
+        let in_fault = self.operating_state == OperatingStateCode::Fault;
         match kind {
             RequestKind::Ping => self.response(Response::accept(req), now_ns),
+            // Any client can stop the robot.
+            RequestKind::Disable => {
+                let i = &mut self.intent;
+                i.lease_holder = 0;
+                i.commands.lease_holder = 0;
+                i.enabled = false;
+                self.response(Response::accept(req), now_ns)
+            }
             _ if other_holds => self.reject(req, RejectReason::LeaseHeld, now_ns),
+            RequestKind::SetMode | RequestKind::SetPath | RequestKind::SetGains if in_fault => {
+                self.reject(req, RejectReason::FaultNeedsEnable, now_ns)
+            }
             RequestKind::Enable => {
                 let i = &mut self.intent;
                 if i.lease_holder != req.client_id {
@@ -298,13 +313,6 @@ impl Session {
                 i.holder_seen_ns = now_ns;
                 i.enabled = true;
                 i.enable_epoch += 1;
-                self.response(Response::accept(req), now_ns)
-            }
-            RequestKind::Disable => {
-                let i = &mut self.intent;
-                i.lease_holder = 0;
-                i.commands.lease_holder = 0;
-                i.enabled = false;
                 self.response(Response::accept(req), now_ns)
             }
             RequestKind::SetMode => match ModeCode::from_code(req.mode) {
@@ -321,12 +329,7 @@ impl Session {
                 if req.path_index == 0 {
                     self.response(Response::accept(req), now_ns)
                 } else {
-                    self.bad_value(
-                        req,
-                        FieldCode::PathIndex,
-                        f64::from(req.path_index),
-                        now_ns,
-                    )
+                    self.bad_value(req, FieldCode::PathIndex, f64::from(req.path_index), now_ns)
                 }
             }
             RequestKind::SetGains => self.set_gains(req, now_ns),
@@ -338,7 +341,13 @@ impl Session {
         let checks = [
             (GAIN_ADMITTANCE, FieldCode::AdmittanceGain, 0.0, 0.1, false),
             (GAIN_TELEOP_SPEED, FieldCode::TeleopSpeed, 0.0, 0.1, false),
-            (GAIN_PATH_ATTRACTION, FieldCode::PathAttraction, 0.0, 1.0, true),
+            (
+                GAIN_PATH_ATTRACTION,
+                FieldCode::PathAttraction,
+                0.0,
+                1.0,
+                true,
+            ),
         ];
         for (index, field, lo, hi, lo_inclusive) in checks {
             let v = g[index];
@@ -443,8 +452,8 @@ impl Session {
 
     /// A `servo_cf` record.
     pub fn on_force(&mut self, c: &ForceCommand, now_ns: u64) -> CommandOutcome {
-        let mode_ok = self.intent.mode == Mode::HandsOn
-            && self.limits.force_source == ForceSource::ServoCf;
+        let mode_ok =
+            self.intent.mode == Mode::HandsOn && self.limits.force_source == ForceSource::ServoCf;
         let admitted = self.admit(
             c.version == crate::wire::FORCE_COMMAND_VERSION,
             c.client_id,
@@ -485,7 +494,10 @@ impl Session {
             if !all.clone().all(|x| x.is_finite()) {
                 return Err((CommandRejectCode::NotFinite, true));
             }
-            let over = c.linear_tool.iter().any(|x| x.abs() > self.limits.max_deflection);
+            let over = c
+                .linear_tool
+                .iter()
+                .any(|x| x.abs() > self.limits.max_deflection);
             let rotates = c.angular_tool.iter().any(|x| *x != 0.0);
             if over || rotates {
                 return Err((CommandRejectCode::VelocityOverBound, true));

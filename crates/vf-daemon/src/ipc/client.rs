@@ -103,7 +103,7 @@ pub struct Gains {
     pub admittance_m_per_ns: f64,
     /// Teleoperation speed at full deflection, m/s.
     pub teleop_speed_m_per_s: f64,
-    /// Path attraction `k_r`, 1/s.
+    /// Admittance ratio `k_r` of eq. (4), dimensionless, `0..=1`.
     pub path_attraction_per_s: f64,
 }
 

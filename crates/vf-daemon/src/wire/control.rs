@@ -23,7 +23,7 @@ pub const RESPONSE_VERSION: u32 = 1;
 pub const GAIN_ADMITTANCE: usize = 0;
 /// Index of the teleoperation speed in [`Request::gains`]: m/s at full deflection.
 pub const GAIN_TELEOP_SPEED: usize = 1;
-/// Index of the path attraction `k_r` in [`Request::gains`]: 1/s (paper eq. 3).
+/// Index of the admittance ratio `k_r` in [`Request::gains`]: dimensionless, `0..=1` (paper eq. 4).
 pub const GAIN_PATH_ATTRACTION: usize = 2;
 /// Index of the reserved gain in [`Request::gains`]: must be 0 or NaN.
 pub const GAIN_RESERVED: usize = 3;
@@ -45,7 +45,7 @@ pub struct Request {
     pub mode: u32,
     /// `SetPath`: the index of the path in the scene's paths. Ignored otherwise.
     pub path_index: u32,
-    /// `SetGains`: `[admittance m/(N s), teleop speed m/s, k_r 1/s, reserved]`; a NaN
+    /// `SetGains`: `[admittance m/(N s), teleop speed m/s, k_r (dimensionless), reserved]`; a NaN
     /// entry leaves that gain unchanged. Ignored otherwise.
     pub gains: [f64; 4],
 }

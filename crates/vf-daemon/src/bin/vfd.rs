@@ -1,0 +1,517 @@
+//! `vfd`: the virtual-fixture daemon.
+//!
+//! ```text
+//! vfd run [scene.toml] [--rate HZ] [--mode hands-on|teleop] [--backend dense|clarabel]
+//!         [--robot sim|kinematic] [--force-source sensor|servo_cf] [--prefix P]
+//!         [--command-timeout S] [--lease-timeout S] [--measurement-timeout S]
+//!         [--max-force N] [--max-deflection D] [--priority 1..99] [--cpu N]
+//!         [--lock-memory] [--seed N] [--duration S]
+//!         [--with-operator [--subject N] [--operator-time-limit S]]
+//! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
+//!         [--seed N] [--prefix P] [--time-limit S]
+//! vfd check [scene.toml] [--seed N]
+//! ```
+//!
+//! The scene defaults to the bundled nasal phantom. `run` prints a live status line
+//! and, on SIGINT/SIGTERM (or when `--duration` ends, or the operator it started
+//! exits), holds the robot, publishes the last state and prints a summary. See
+//! `docs/daemon.md`.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitCode};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use vf_core::controller::{Controller, ControllerOptions, QpBackend};
+use vf_core::scene::SceneReport;
+use vf_daemon::daemon::{
+    BackendKind, Daemon, DaemonConfig, ForceSource, HOLD_CODES, LIMITER_CODES, Mode, RunOutcome,
+    SAFETY_CODES, SceneInfo, Summary, load_scenes,
+};
+use vf_daemon::operator::{OperatorConfig, run_operator};
+use vf_daemon::wire::{HoldCode, LimiterCode, SafetyCode};
+
+fn bundled_scene() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/scenes/nasal_phantom.toml"
+    ))
+}
+
+/// A command-line error: the message, printed with the usage.
+struct Usage(String);
+
+fn value<'a>(it: &mut impl Iterator<Item = &'a String>, flag: &str) -> Result<&'a str, Usage> {
+    it.next()
+        .map(String::as_str)
+        .ok_or_else(|| Usage(format!("{flag} needs a value")))
+}
+
+fn number<T: std::str::FromStr>(s: &str, flag: &str) -> Result<T, Usage> {
+    s.parse()
+        .map_err(|_| Usage(format!("{flag}: '{s}' is not a valid number")))
+}
+
+fn mode(s: &str) -> Result<Mode, Usage> {
+    match s {
+        "hands-on" => Ok(Mode::HandsOn),
+        "teleop" => Ok(Mode::Teleop),
+        _ => Err(Usage(format!("--mode: hands-on or teleop, not '{s}'"))),
+    }
+}
+
+/// `vfd run`'s options.
+struct RunArgs {
+    config: DaemonConfig,
+    with_operator: bool,
+    subject: u32,
+    operator_time_limit_s: f64,
+}
+
+fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
+    let mut c = DaemonConfig::new(bundled_scene());
+    let mut with_operator = false;
+    let mut subject = 9;
+    let mut operator_time_limit_s = 300.0;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--rate" => c.rate_hz = number(value(&mut it, a)?, a)?,
+            "--mode" => c.mode = mode(value(&mut it, a)?)?,
+            "--backend" => {
+                c.qp_backend = match value(&mut it, a)? {
+                    "dense" => QpBackend::Dense,
+                    "clarabel" => QpBackend::Clarabel,
+                    v => return Err(Usage(format!("--backend: dense or clarabel, not '{v}'"))),
+                }
+            }
+            "--robot" => {
+                c.backend = match value(&mut it, a)? {
+                    "sim" => BackendKind::Sim,
+                    "kinematic" => BackendKind::Kinematic,
+                    v => return Err(Usage(format!("--robot: sim or kinematic, not '{v}'"))),
+                }
+            }
+            "--force-source" => {
+                c.force_source = match value(&mut it, a)? {
+                    "sensor" => ForceSource::RobotSensor,
+                    "servo_cf" => ForceSource::ServoCf,
+                    v => {
+                        return Err(Usage(format!(
+                            "--force-source: sensor or servo_cf, not '{v}'"
+                        )));
+                    }
+                }
+            }
+            "--prefix" => c.prefix = Some(value(&mut it, a)?.to_owned()),
+            "--command-timeout" => c.command_timeout_s = number(value(&mut it, a)?, a)?,
+            "--lease-timeout" => c.lease_timeout_s = number(value(&mut it, a)?, a)?,
+            "--measurement-timeout" => c.measurement_timeout_s = number(value(&mut it, a)?, a)?,
+            "--max-force" => c.max_force_n = number(value(&mut it, a)?, a)?,
+            "--max-deflection" => c.max_deflection = number(value(&mut it, a)?, a)?,
+            "--priority" => c.rt.priority = Some(number(value(&mut it, a)?, a)?),
+            "--cpu" => c.rt.cpu = Some(number(value(&mut it, a)?, a)?),
+            "--lock-memory" => c.rt.lock_memory = true,
+            "--seed" => c.seed = number(value(&mut it, a)?, a)?,
+            "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
+            "--with-operator" => with_operator = true,
+            "--subject" => subject = number(value(&mut it, a)?, a)?,
+            "--operator-time-limit" => operator_time_limit_s = number(value(&mut it, a)?, a)?,
+            s if s.starts_with("--") => return Err(Usage(format!("unknown option {s}"))),
+            s => c.scene = PathBuf::from(s),
+        }
+    }
+    if subject > 9 {
+        return Err(Usage(format!("--subject: 0..=9, not {subject}")));
+    }
+    Ok(RunArgs {
+        config: c,
+        with_operator,
+        subject,
+        operator_time_limit_s,
+    })
+}
+
+fn parse_operator(args: &[String]) -> Result<OperatorConfig, Usage> {
+    let mut c = OperatorConfig {
+        scene: bundled_scene(),
+        seed: 2005,
+        rate_hz: 1000.0,
+        mode: Mode::HandsOn,
+        subject: 9,
+        prefix: None,
+        time_limit_s: 300.0,
+    };
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--mode" => c.mode = mode(value(&mut it, a)?)?,
+            "--subject" => c.subject = number(value(&mut it, a)?, a)?,
+            "--rate" => c.rate_hz = number(value(&mut it, a)?, a)?,
+            "--seed" => c.seed = number(value(&mut it, a)?, a)?,
+            "--prefix" => c.prefix = Some(value(&mut it, a)?.to_owned()),
+            "--time-limit" => c.time_limit_s = number(value(&mut it, a)?, a)?,
+            s if s.starts_with("--") => return Err(Usage(format!("unknown option {s}"))),
+            s => c.scene = PathBuf::from(s),
+        }
+    }
+    if c.subject > 9 {
+        return Err(Usage(format!("--subject: 0..=9, not {}", c.subject)));
+    }
+    if !(c.rate_hz.is_finite() && c.rate_hz > 0.0) {
+        return Err(Usage(format!("--rate: must be > 0, not {}", c.rate_hz)));
+    }
+    Ok(c)
+}
+
+const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] (see the crate docs or docs/daemon.md)";
+
+fn main() -> ExitCode {
+    // iceoryx2 warns once per process that it found no config file and uses its
+    // defaults, which is what vfd wants; IOX2_LOG_LEVEL still overrides.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some((command, rest)) = args.split_first() else {
+        eprintln!("{USAGE}");
+        return ExitCode::from(2);
+    };
+    let result = match command.as_str() {
+        "run" => parse_run(rest).map(cmd_run),
+        "operator" => parse_operator(rest).map(cmd_operator),
+        "check" => parse_check(rest).map(|(scene, seed)| cmd_check(scene, seed)),
+        "--help" | "-h" | "help" => {
+            println!("{USAGE}");
+            return ExitCode::SUCCESS;
+        }
+        other => Err(Usage(format!("unknown command '{other}'"))),
+    };
+    match result {
+        Ok(code) => code,
+        Err(Usage(message)) => {
+            eprintln!("vfd: {message}\n{USAGE}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn parse_check(args: &[String]) -> Result<(PathBuf, u64), Usage> {
+    let mut scene = bundled_scene();
+    let mut seed = 2005;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--seed" => seed = number(value(&mut it, a)?, a)?,
+            s if s.starts_with("--") => return Err(Usage(format!("unknown option {s}"))),
+            s => scene = PathBuf::from(s),
+        }
+    }
+    Ok((scene, seed))
+}
+
+/// `vfd check`: the scene report, the simulated registration, the controller's set-up.
+fn cmd_check(scene: PathBuf, seed: u64) -> ExitCode {
+    let t0 = Instant::now();
+    let scenes = match load_scenes(&scene, seed) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("vfd check: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    println!(
+        "loaded and registered in {:.1} ms",
+        t0.elapsed().as_secs_f64() * 1e3
+    );
+    let report = match SceneReport::new(&scenes.truth) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("vfd check: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    print!("{report}");
+    let r = &scenes.registration;
+    println!(
+        "\nsimulated fiducial registration (seed {seed}, {} fiducials): FRE {:.3} mm RMS, TRE along the path {:.3} mm RMS (max {:.3} mm)",
+        scenes.fiducials_ct.len(),
+        r.fre_rms_m * 1e3,
+        r.tre_path_rms_m * 1e3,
+        r.tre_path_max_m * 1e3
+    );
+    match Controller::new(&scenes.control, ControllerOptions::default()) {
+        Ok(_) => println!("controller: set up for the registered scene"),
+        Err(e) => {
+            println!("controller: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    if report.ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    }
+}
+
+/// `vfd operator`.
+fn cmd_operator(config: OperatorConfig) -> ExitCode {
+    match run_operator(&config) {
+        Ok(o) => {
+            println!(
+                "operator: finished after {:.2} s, {} states, path progress {:.1} %, {} re-attachments",
+                o.elapsed_s,
+                o.states,
+                o.progress * 100.0,
+                o.reconnects
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("vfd operator: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn spawn_operator(args: &RunArgs, prefix: &str) -> std::io::Result<Child> {
+    let c = &args.config;
+    let exe = std::env::current_exe()?;
+    let mode = match c.mode {
+        Mode::HandsOn => "hands-on",
+        Mode::Teleop => "teleop",
+    };
+    Command::new(exe)
+        .arg("operator")
+        .arg(&c.scene)
+        .args(["--mode", mode])
+        .args(["--subject", &args.subject.to_string()])
+        .args(["--rate", &c.rate_hz.to_string()])
+        .args(["--seed", &c.seed.to_string()])
+        .args(["--prefix", prefix])
+        .args(["--time-limit", &args.operator_time_limit_s.to_string()])
+        .spawn()
+}
+
+/// `vfd run`.
+fn cmd_run(args: RunArgs) -> ExitCode {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            eprintln!("vfd: cannot install the handler of signal {signal}: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let mut daemon = match Daemon::start(&args.config) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("vfd run: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    print_header(daemon.info(), daemon.prefix(), &args.config);
+    for w in daemon.rt_warnings() {
+        eprintln!("vfd: warning: {w}");
+    }
+    let mut child = if args.with_operator {
+        match spawn_operator(&args, daemon.prefix()) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                eprintln!("vfd run: cannot start the operator process: {e}");
+                let _ = daemon.stop();
+                return ExitCode::FAILURE;
+            }
+        }
+    } else {
+        None
+    };
+    let tty = std::io::stdout().is_terminal();
+    let started = Instant::now();
+    let mut last_print = Instant::now();
+    let mut operator_status = None;
+    while !stop.load(Ordering::Acquire) && !daemon.finished() {
+        std::thread::sleep(Duration::from_millis(50));
+        if let Some(c) = &mut child
+            && let Ok(Some(status)) = c.try_wait()
+        {
+            operator_status = Some(status);
+            break;
+        }
+        let every = if tty { 0.2 } else { 1.0 };
+        if last_print.elapsed().as_secs_f64() >= every {
+            last_print = Instant::now();
+            let line = status_line(&daemon.summary(), started.elapsed().as_secs_f64());
+            if tty {
+                print!("\r{line}\x1b[K");
+            } else {
+                println!("{line}");
+            }
+            let _ = std::io::stdout().flush();
+        }
+    }
+    if tty {
+        println!();
+    }
+    if let Some(mut c) = child.take()
+        && operator_status.is_none()
+    {
+        let _ = c.kill();
+        operator_status = c.wait().ok();
+    }
+    let outcome = daemon.stop();
+    print_summary(&outcome, started.elapsed().as_secs_f64());
+    match operator_status {
+        Some(s) if !s.success() => {
+            println!("operator process: {s}");
+            ExitCode::FAILURE
+        }
+        Some(_) => {
+            println!("operator process: finished the path and exited");
+            if outcome.summary.reached_end {
+                ExitCode::SUCCESS
+            } else {
+                println!("the tip did NOT reach the end of the path");
+                ExitCode::FAILURE
+            }
+        }
+        None => ExitCode::SUCCESS,
+    }
+}
+
+fn print_header(info: &SceneInfo, prefix: &str, c: &DaemonConfig) {
+    println!(
+        "vfd: scene `{}`, path {:.1} mm, simulated registration FRE {:.3} mm, TRE {:.3} mm",
+        info.name,
+        info.path_length_m * 1e3,
+        info.fre_rms_m * 1e3,
+        info.tre_path_rms_m * 1e3
+    );
+    for (name, tris) in &info.meshes {
+        println!("  mesh {name}: {tris} triangles");
+    }
+    println!(
+        "  {:?} robot, {:.0} Hz, {:?} mode, {:?} QP, services under '{prefix}'",
+        c.backend, c.rate_hz, c.mode, c.qp_backend
+    );
+}
+
+fn code_name<T: Copy>(all: &[T], i: usize, name: impl Fn(T) -> &'static str) -> &'static str {
+    all.get(i).map_or("?", |c| name(*c))
+}
+
+fn status_line(s: &Summary, elapsed_s: f64) -> String {
+    let t = &s.timing;
+    format!(
+        "{elapsed_s:7.1} s  {:<8} {:<16} progress {:5.1} %  tip error {:6.3} mm  clearance {}  limiter {:<20}  cycle {:5.1} µs  overruns {}",
+        s.operating_state.name(),
+        s.safety.name(),
+        s.progress * 100.0,
+        s.tip_error_m * 1e3,
+        if s.clearance_m.is_finite() {
+            format!("{:6.3} mm", s.clearance_m * 1e3)
+        } else {
+            "  none   ".to_owned()
+        },
+        s.limiter.name(),
+        s.compute_ns as f64 * 1e-3,
+        t.overruns()
+    )
+}
+
+fn print_summary(o: &RunOutcome, elapsed_s: f64) {
+    let s = &o.summary;
+    let t = &s.timing;
+    println!("\nsummary after {elapsed_s:.1} s, {} cycles:", s.cycles);
+    println!(
+        "  path: {} (largest progress {:.1} %)",
+        if s.reached_end {
+            "the tip reached the end"
+        } else {
+            "the tip did not reach the end"
+        },
+        s.max_progress * 100.0
+    );
+    if s.moving_cycles > 0 {
+        println!(
+            "  tip error to the registered path while moving: mean {:.3} mm, max {:.3} mm",
+            s.sum_tip_error_m / s.moving_cycles as f64 * 1e3,
+            s.max_tip_error_m * 1e3
+        );
+    }
+    if s.min_clearance_m.is_finite() {
+        println!(
+            "  smallest clearance the controller saw: {:.3} mm",
+            s.min_clearance_m * 1e3
+        );
+    }
+    println!(
+        "  simulator (ground truth): {} contacts, deepest penetration {:.3} mm",
+        s.sim_contacts,
+        s.sim_max_penetration_m * 1e3
+    );
+    println!("  what limited the motion (cycles):");
+    for i in 0..LIMITER_CODES {
+        if s.limiters[i] > 0 {
+            println!(
+                "    {:<22} {}",
+                code_name(LimiterCode::ALL, i, LimiterCode::name),
+                s.limiters[i]
+            );
+        }
+    }
+    for i in 1..HOLD_CODES {
+        if s.holds[i] > 0 {
+            println!(
+                "      hold {:<17} {}",
+                code_name(HoldCode::ALL, i, HoldCode::name),
+                s.holds[i]
+            );
+        }
+    }
+    for i in 1..SAFETY_CODES {
+        if s.safety_counts[i] > 0 {
+            println!(
+                "    daemon safety {:<16} {}",
+                code_name(SafetyCode::ALL, i, SafetyCode::name),
+                s.safety_counts[i]
+            );
+        }
+    }
+    let q = |p: f64| {
+        t.compute()
+            .quantile_ns(p)
+            .map_or(f64::NAN, |v| v as f64 * 1e-3)
+    };
+    println!(
+        "  cycle compute: median <= {:.0} µs, p99 <= {:.0} µs, max {:.1} µs (histogram bin edges)",
+        q(0.5),
+        q(0.99),
+        t.worst_compute_ns() as f64 * 1e-3
+    );
+    let l = |p: f64| {
+        t.lateness()
+            .quantile_ns(p)
+            .map_or(f64::NAN, |v| v as f64 * 1e-3)
+    };
+    println!(
+        "  wake-up lateness: median <= {:.0} µs, p99 <= {:.0} µs, max {:.1} µs; overruns {} ({:.3} %), missed deadlines {}",
+        l(0.5),
+        l(0.99),
+        t.worst_lateness_ns() as f64 * 1e-3,
+        t.overruns(),
+        t.overruns() as f64 / t.cycles().max(1) as f64 * 100.0,
+        t.missed_deadlines()
+    );
+    println!(
+        "  re-syncs {}, stale measurements {}, backend errors {}, records lost {}",
+        s.resyncs, s.stale_reads, s.backend_errors, s.records_lost
+    );
+    println!(
+        "  IO: {} states published ({} failed), {} commands received, {} requests served, {} leases expired",
+        o.io.published,
+        o.io.publish_errors,
+        o.io.ports.commands_received,
+        o.io.ports.requests_served,
+        o.io.leases_expired
+    );
+}

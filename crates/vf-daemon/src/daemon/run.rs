@@ -1,0 +1,337 @@
+//! Starting and stopping a daemon: the scene, the robot, the ports, the threads.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+
+use vf_core::control_loop::{ControlLoop, Kinematic, LoopSettings};
+use vf_core::controller::{Controller, ControllerOptions};
+use vf_core::scene::Scene;
+use vf_sim::backend::{SimBackend, SimClock};
+use vf_sim::experiment::{ExperimentConfig, ExperimentScene, prepare_scene};
+use vf_sim::physics::{SimSettings, Simulator, ToolMount};
+
+use crate::ipc::{DaemonOptions, DaemonPorts, IpcError, default_prefix};
+use crate::rt::sched::DEFAULT_STACK_PREFAULT_BYTES;
+use crate::rt::{
+    CellReader, PeriodicTimer, apply_to_current_thread, latest_cell, prefault_stack, spsc_ring,
+};
+
+use super::backend::DaemonBackend;
+use super::config::{BackendKind, ConfigError, DaemonConfig};
+use super::control::{ControlPorts, ControlThread, Published, Summary};
+use super::io::{IoPorts, IoSummary, run_io};
+use super::session::{HandSample, InputSample, Session, SessionLimits};
+
+/// Records the ring between the control and the IO thread holds (about 0.25 s at
+/// 1 kHz; each is 10 KB).
+pub const RING_RECORDS: usize = 256;
+
+/// Why a daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// A configuration value is out of range.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The scene could not be loaded or prepared.
+    #[error("{0}")]
+    Scene(String),
+    /// The controller could not be set up for the scene.
+    #[error("controller: {0}")]
+    Controller(String),
+    /// The simulator could not be set up.
+    #[error("simulator: {0}")]
+    Simulator(String),
+    /// The shared-memory services could not be opened (another daemon on the
+    /// prefix, an invalid prefix).
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A thread could not be started.
+    #[error("starting the {0} thread failed")]
+    Thread(&'static str),
+}
+
+/// The scene of a daemon run: the ground truth (the simulator's anatomy) and the
+/// registered copy the controller uses (a simulated fiducial registration with the
+/// paper's FRE, seeded). Also what `vfd operator` loads to see the registered path.
+pub fn load_scenes(path: &Path, seed: u64) -> Result<ExperimentScene, DaemonError> {
+    let cfg = ExperimentConfig::default();
+    prepare_scene(path, &cfg, seed).map_err(|e| DaemonError::Scene(e.to_string()))
+}
+
+/// The default service prefix of a scene's robot: `vf/<URDF file stem>/`.
+pub fn scene_prefix(scene: &Scene) -> Result<String, IpcError> {
+    let stem = Path::new(scene.robot.source_name())
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("robot");
+    let name: String = stem
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "_-.".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    default_prefix(&name)
+}
+
+/// What a run did, after it stopped.
+#[derive(Debug)]
+pub struct RunOutcome {
+    /// The control thread's summary.
+    pub summary: Summary,
+    /// The IO thread's.
+    pub io: IoSummary,
+}
+
+/// A running daemon: its threads and the summary cell.
+pub struct Daemon {
+    stop: Arc<AtomicBool>,
+    control: Option<JoinHandle<Summary>>,
+    io: Option<JoinHandle<IoSummary>>,
+    summary: CellReader<Summary>,
+    prefix: String,
+    rt_warnings: Vec<String>,
+    info: SceneInfo,
+}
+
+/// What a run's scene is, for reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneInfo {
+    /// The scene's name.
+    pub name: String,
+    /// The registered path's length, m.
+    pub path_length_m: f64,
+    /// Each mesh's name and triangle count.
+    pub meshes: Vec<(String, usize)>,
+    /// The simulated registration's FRE, m RMS.
+    pub fre_rms_m: f64,
+    /// Its TRE along the path, m RMS.
+    pub tre_path_rms_m: f64,
+    /// The control rate, Hz.
+    pub rate_hz: f64,
+}
+
+impl Daemon {
+    /// Loads the scene, builds the controller and the robot, opens the services
+    /// (refusing when another daemon serves the prefix), and starts the IO and the
+    /// control thread.
+    pub fn start(config: &DaemonConfig) -> Result<Self, DaemonError> {
+        config.validate()?;
+        let scenes = load_scenes(&config.scene, config.seed)?;
+        let ExperimentScene {
+            name,
+            truth,
+            mut control,
+            registration,
+            ..
+        } = scenes;
+        control.controller.rate_hz = config.rate_hz;
+        let info = SceneInfo {
+            name,
+            path_length_m: control.path.length_m(),
+            meshes: control
+                .anatomy
+                .iter()
+                .map(|m| (m.name().to_owned(), m.triangle_count()))
+                .collect(),
+            fre_rms_m: registration.fre_rms_m,
+            tre_path_rms_m: registration.tre_path_rms_m,
+            rate_hz: config.rate_hz,
+        };
+        let prefix = match &config.prefix {
+            Some(p) => p.clone(),
+            None => scene_prefix(&control)?,
+        };
+        let controller = Controller::new(
+            &control,
+            ControllerOptions {
+                backend: config.qp_backend,
+                fallback: true,
+            },
+        )
+        .map_err(|e| DaemonError::Controller(e.to_string()))?;
+        let home = control.home_q;
+        let cycle = ControlLoop::new(controller, LoopSettings::default(), &home)
+            .map_err(|e| DaemonError::Controller(e.to_string()))?;
+        // Open the ports before the robot starts: a second daemon stops here.
+        let ports = DaemonPorts::open(&prefix, &DaemonOptions::default())?;
+        let backend = match config.backend {
+            BackendKind::Sim => {
+                let settings = SimSettings {
+                    seed: config.seed,
+                    ..SimSettings::default()
+                };
+                let mut sim = Simulator::new(&truth, &settings, ToolMount::Robot)
+                    .map_err(|e| DaemonError::Simulator(e.to_string()))?;
+                sim.reset(&home)
+                    .map_err(|e| DaemonError::Simulator(e.to_string()))?;
+                DaemonBackend::Sim(
+                    SimBackend::spawn(sim, SimClock::RealTime)
+                        .map_err(|e| DaemonError::Simulator(e.to_string()))?,
+                )
+            }
+            BackendKind::Kinematic => DaemonBackend::Kinematic(Kinematic::new(
+                &control.robot,
+                &home,
+                1.0 / config.rate_hz,
+            )),
+        };
+        let c = &control.controller;
+        let session = Session::new(
+            SessionLimits::from_config(config),
+            config.mode,
+            c.admittance_gain,
+            c.teleop_gain,
+            c.k_r,
+        );
+        let (intent_w, intent_r) = latest_cell(*session.intent());
+        let (input_w, input_r) = latest_cell(InputSample::NONE);
+        let (hand_w, hand_r) = latest_cell(HandSample::NONE);
+        let (out_p, out_c) = spsc_ring::<Published>(RING_RECORDS)
+            .map_err(|e| DaemonError::Controller(e.to_string()))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let control_done = Arc::new(AtomicBool::new(false));
+
+        let io = {
+            let stop = Arc::clone(&stop);
+            let done = Arc::clone(&control_done);
+            let io_ports = IoPorts {
+                intent: intent_w,
+                input: input_w,
+                hand: hand_w,
+                records: out_c,
+            };
+            std::thread::Builder::new()
+                .name("vfd-io".into())
+                .spawn(move || run_io(ports, session, io_ports, stop, done))
+                .map_err(|_| DaemonError::Thread("IO"))?
+        };
+        let (summary_w, summary_r) = latest_cell(Summary::new(config.period_ns()));
+        let ports = ControlPorts {
+            intent: intent_r,
+            input: input_r,
+            hand: hand_r,
+            out: out_p,
+            summary: summary_w,
+            io_thread: Some(io.thread().clone()),
+        };
+        let thread = ControlThread::new(cycle, control, backend, ports, config, Arc::clone(&stop));
+        let (warn_tx, warn_rx) = mpsc::channel::<Vec<String>>();
+        let rt = config.rt;
+        let period_ns = config.period_ns();
+        let duration_cycles = config
+            .duration_s
+            .map(|d| (d * config.rate_hz).ceil() as u64);
+        let control = {
+            let done = Arc::clone(&control_done);
+            std::thread::Builder::new()
+                .name("vfd-control".into())
+                .spawn(move || control_main(thread, rt, period_ns, duration_cycles, warn_tx, &done))
+                .map_err(|_| DaemonError::Thread("control"))?
+        };
+        let rt_warnings = warn_rx.recv().unwrap_or_default();
+        Ok(Self {
+            stop,
+            control: Some(control),
+            io: Some(io),
+            summary: summary_r,
+            prefix,
+            rt_warnings,
+            info,
+        })
+    }
+
+    /// The service prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// One line per real-time setting that could not be applied.
+    pub fn rt_warnings(&self) -> &[String] {
+        &self.rt_warnings
+    }
+
+    /// The scene of the run.
+    pub fn info(&self) -> &SceneInfo {
+        &self.info
+    }
+
+    /// The control thread's newest summary.
+    pub fn summary(&mut self) -> Summary {
+        *self.summary.latest().0
+    }
+
+    /// Whether the control thread has stopped by itself (its `--duration` ran out).
+    pub fn finished(&self) -> bool {
+        self.control.as_ref().is_none_or(|h| h.is_finished())
+    }
+
+    /// The flag that stops the daemon (for signal handlers).
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    /// Stops: the robot holds, the last records are published, the threads end.
+    pub fn stop(mut self) -> RunOutcome {
+        self.stop.store(true, Ordering::Release);
+        let summary = self
+            .control
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_else(|| *self.summary.latest().0);
+        let io = self
+            .io
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default();
+        RunOutcome { summary, io }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(h) = self.control.take() {
+            let _ = h.join();
+        }
+        if let Some(h) = self.io.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// The control thread: real-time set-up, then one cycle per period until stopped.
+fn control_main(
+    mut thread: ControlThread,
+    rt: crate::rt::RtSettings,
+    period_ns: u64,
+    duration_cycles: Option<u64>,
+    warnings: mpsc::Sender<Vec<String>>,
+    done: &AtomicBool,
+) -> Summary {
+    let lines = match apply_to_current_thread(&rt) {
+        Ok(report) => report.warnings().collect(),
+        Err(e) => vec![format!("real-time settings: {e}")],
+    };
+    let _ = warnings.send(lines);
+    let _ = prefault_stack(DEFAULT_STACK_PREFAULT_BYTES);
+    let Ok(mut timer) = PeriodicTimer::new(period_ns) else {
+        done.store(true, Ordering::Release);
+        return thread.finish();
+    };
+    let mut cycles = 0u64;
+    while !thread.stopping() && duration_cycles.is_none_or(|n| cycles < n) {
+        let tick = timer.wait();
+        thread.run_cycle(&tick);
+        cycles += 1;
+    }
+    let summary = thread.finish();
+    done.store(true, Ordering::Release);
+    summary
+}
