@@ -563,3 +563,211 @@ pub fn mode_code(mode: Mode) -> ModeCode {
         Mode::Teleop => ModeCode::Teleop,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{ForceCommand, HandForce, VelocityCommand};
+
+    const MS: u64 = 1_000_000;
+
+    fn limits() -> SessionLimits {
+        SessionLimits {
+            lease_timeout_ns: 1000 * MS,
+            max_force_n: 20.0,
+            max_deflection: 1.0,
+            force_source: ForceSource::RobotSensor,
+        }
+    }
+
+    fn session(mode: Mode) -> Session {
+        Session::new(limits(), mode, 0.002, 0.005, 0.0)
+    }
+
+    fn request(kind: RequestKind, client: u64) -> Request {
+        let mut r = Request::new(kind);
+        r.client_id = client;
+        r.request_seq = 1;
+        r
+    }
+
+    fn velocity(client: u64, seq: u64, v: [f64; 3]) -> VelocityCommand {
+        let mut c = VelocityCommand::zeroed();
+        c.client_id = client;
+        c.seq = seq;
+        c.linear_tool = v;
+        c
+    }
+
+    fn reason(r: &Response) -> RejectReason {
+        r.reason().expect("known reason")
+    }
+
+    #[test]
+    fn the_first_client_to_enable_holds_the_lease_and_others_are_refused() {
+        let mut s = session(Mode::Teleop);
+        let r = s.on_request(&request(RequestKind::Enable, 7), 0);
+        assert!(r.is_accepted());
+        assert_eq!((r.lease_holder, s.intent().enabled), (7, true));
+        let r = s.on_request(&request(RequestKind::Enable, 9), MS);
+        assert_eq!(reason(&r), RejectReason::LeaseHeld);
+        assert_eq!(r.detail_u64, 7);
+        for kind in [
+            RequestKind::SetMode,
+            RequestKind::SetGains,
+            RequestKind::SetPath,
+        ] {
+            let r = s.on_request(&request(kind, 9), MS);
+            assert_eq!(reason(&r), RejectReason::LeaseHeld, "{kind:?}");
+        }
+        assert!(
+            s.on_request(&request(RequestKind::Ping, 9), MS)
+                .is_accepted()
+        );
+        // Any client can stop the robot.
+        let r = s.on_request(&request(RequestKind::Disable, 9), MS);
+        assert!(r.is_accepted());
+        assert_eq!((s.intent().lease_holder, s.intent().enabled), (0, false));
+        // Then the other client can take over.
+        assert!(
+            s.on_request(&request(RequestKind::Enable, 9), MS)
+                .is_accepted()
+        );
+        assert_eq!(s.intent().lease_holder, 9);
+    }
+
+    #[test]
+    fn commands_are_checked_and_counted_with_their_reason() {
+        let mut s = session(Mode::Teleop);
+        // No lease yet.
+        assert_eq!(
+            s.on_velocity(&velocity(7, 1, [0.1, 0.0, 0.0]), 0),
+            CommandOutcome::Rejected
+        );
+        assert_eq!(
+            s.intent().commands.last_reject_reason,
+            CommandRejectCode::Disabled.code()
+        );
+        s.on_request(&request(RequestKind::Enable, 7), 0);
+        let ok = s.on_velocity(&velocity(7, 1, [0.1, 0.0, 0.0]), MS);
+        assert!(matches!(ok, CommandOutcome::Accepted(x) if x.valid && x.value == [0.1, 0.0, 0.0]));
+        // Not finite, over the bound, rotation: rejected from the holder => hold.
+        for (seq, v, why) in [
+            (2, [f64::NAN, 0.0, 0.0], CommandRejectCode::NotFinite),
+            (3, [1.5, 0.0, 0.0], CommandRejectCode::VelocityOverBound),
+        ] {
+            let out = s.on_velocity(&velocity(7, seq, v), MS);
+            assert!(
+                matches!(out, CommandOutcome::RejectedHolder(x) if !x.valid),
+                "{why:?}"
+            );
+            assert_eq!(s.intent().commands.last_reject_reason, why.code());
+            assert_eq!(s.intent().commands.last_rejected_client, 7);
+        }
+        let mut rot = velocity(7, 4, [0.1, 0.0, 0.0]);
+        rot.angular_tool = [0.0, 0.1, 0.0];
+        assert!(matches!(
+            s.on_velocity(&rot, MS),
+            CommandOutcome::RejectedHolder(_)
+        ));
+        // A stale sequence number is dropped without a hold.
+        assert_eq!(
+            s.on_velocity(&velocity(7, 1, [0.1, 0.0, 0.0]), MS),
+            CommandOutcome::Rejected
+        );
+        assert_eq!(
+            s.intent().commands.last_reject_reason,
+            CommandRejectCode::StaleSeq.code()
+        );
+        // Another client.
+        assert_eq!(
+            s.on_velocity(&velocity(9, 10, [0.1, 0.0, 0.0]), MS),
+            CommandOutcome::Rejected
+        );
+        let c = s.intent().commands;
+        assert_eq!(
+            (c.last_reject_reason, c.last_rejected_client),
+            (CommandRejectCode::NotLeaseHolder.code(), 9)
+        );
+        // A force in teleoperation is the wrong mode.
+        let mut f = ForceCommand::zeroed();
+        f.client_id = 7;
+        f.seq = 1;
+        assert!(matches!(
+            s.on_force(&f, MS),
+            CommandOutcome::RejectedHolder(_)
+        ));
+        assert_eq!(
+            s.intent().commands.last_reject_reason,
+            CommandRejectCode::WrongMode.code()
+        );
+        assert_eq!(s.intent().commands.accepted, 1);
+        assert_eq!(s.intent().commands.rejected, 7);
+    }
+
+    #[test]
+    fn a_silent_holder_loses_the_lease_and_a_heard_one_keeps_it() {
+        let mut s = session(Mode::HandsOn);
+        s.on_request(&request(RequestKind::Enable, 7), 0);
+        let mut h = HandForce::zeroed();
+        h.client_id = 7;
+        for k in 1..20u64 {
+            h.seq = k;
+            assert!(s.on_hand_force(&h, k * 100 * MS).is_some());
+            assert!(!s.tick(k * 100 * MS));
+        }
+        assert_eq!(s.intent().holder_seen_ns, 1900 * MS);
+        assert!(!s.tick(2900 * MS));
+        assert!(s.tick(2901 * MS), "silent for more than the lease timeout");
+        assert_eq!((s.intent().lease_holder, s.intent().enabled), (0, false));
+        assert_eq!(s.leases_expired(), 1);
+        // An oversized hand force lets go.
+        s.on_request(&request(RequestKind::Enable, 7), 3000 * MS);
+        h.seq = 1;
+        h.force_robot_n = [30.0, 0.0, 0.0];
+        let let_go = s
+            .on_hand_force(&h, 3000 * MS)
+            .expect("the holder's hand lets go");
+        assert_eq!(let_go.force_robot_n, [0.0; 3]);
+    }
+
+    #[test]
+    fn gains_and_modes_are_validated_with_the_field_and_value() {
+        let mut s = session(Mode::HandsOn);
+        s.on_request(&request(RequestKind::Enable, 7), 0);
+        let mut g = request(RequestKind::SetGains, 7);
+        g.gains = [f64::NAN, f64::NAN, 1.5, f64::NAN];
+        let r = s.on_request(&g, 0);
+        assert_eq!(reason(&r), RejectReason::BadValue);
+        assert_eq!(
+            (r.field().expect("field"), r.detail_f64),
+            (FieldCode::PathAttraction, 1.5)
+        );
+        g.gains = [0.004, f64::NAN, 0.5, f64::NAN];
+        assert!(s.on_request(&g, 0).is_accepted());
+        let i = s.intent();
+        assert_eq!(
+            (i.admittance_gain, i.teleop_gain, i.k_r, i.gains_epoch),
+            (0.004, 0.005, 0.5, 1)
+        );
+        let mut m = request(RequestKind::SetMode, 7);
+        m.mode = 5;
+        assert_eq!(reason(&s.on_request(&m, 0)), RejectReason::BadValue);
+        m.mode = ModeCode::Teleop.code();
+        assert!(s.on_request(&m, 0).is_accepted());
+        assert_eq!(s.intent().mode, Mode::Teleop);
+        let mut p = request(RequestKind::SetPath, 7);
+        p.path_index = 1;
+        assert_eq!(reason(&s.on_request(&p, 0)), RejectReason::BadValue);
+        // In FAULT only enable, disable and ping.
+        s.observe_operating_state(OperatingStateCode::Fault);
+        assert_eq!(reason(&s.on_request(&m, 0)), RejectReason::FaultNeedsEnable);
+        assert!(
+            s.on_request(&request(RequestKind::Enable, 7), 0)
+                .is_accepted()
+        );
+        let mut v = request(RequestKind::Ping, 7);
+        v.version = 99;
+        assert_eq!(reason(&s.on_request(&v, 0)), RejectReason::WrongVersion);
+    }
+}
