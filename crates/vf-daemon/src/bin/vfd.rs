@@ -75,6 +75,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
     let mut with_operator = false;
     let mut subject = 9;
     let mut operator_time_limit_s = 300.0;
+    let mut measure = false;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -116,6 +117,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--lock-memory" => c.rt.lock_memory = true,
             "--seed" => c.seed = number(value(&mut it, a)?, a)?,
             "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
+            "--measure" => measure = true,
             "--with-operator" => with_operator = true,
             "--subject" => subject = number(value(&mut it, a)?, a)?,
             "--operator-time-limit" => operator_time_limit_s = number(value(&mut it, a)?, a)?,
@@ -125,6 +127,11 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
     }
     if subject > 9 {
         return Err(Usage(format!("--subject: 0..=9, not {subject}")));
+    }
+    if measure {
+        // Every cycle of the run (10 minutes when no --duration), 4 bytes each.
+        let seconds = c.duration_s.unwrap_or(600.0);
+        c.measure_cycles = ((seconds * c.rate_hz).ceil() as usize).min(50_000_000);
     }
     Ok(RunArgs {
         config: c,
@@ -327,6 +334,7 @@ fn cmd_run(args: RunArgs) -> ExitCode {
     };
     let tty = std::io::stdout().is_terminal();
     let started = Instant::now();
+    let mut rss = Rss::new();
     let mut last_print = Instant::now();
     let mut operator_status = None;
     while !stop.load(Ordering::Acquire) && !daemon.finished() {
@@ -340,6 +348,7 @@ fn cmd_run(args: RunArgs) -> ExitCode {
         let every = if tty { 0.2 } else { 1.0 };
         if last_print.elapsed().as_secs_f64() >= every {
             last_print = Instant::now();
+            rss.sample();
             let line = status_line(&daemon.summary(), started.elapsed().as_secs_f64());
             if tty {
                 print!("\r{line}\x1b[K");
@@ -358,8 +367,10 @@ fn cmd_run(args: RunArgs) -> ExitCode {
         let _ = c.kill();
         operator_status = c.wait().ok();
     }
+    rss.sample();
     let outcome = daemon.stop();
     print_summary(&outcome, started.elapsed().as_secs_f64());
+    rss.print();
     match operator_status {
         Some(s) if !s.success() => {
             println!("operator process: {s}");
@@ -416,6 +427,63 @@ fn status_line(s: &Summary, elapsed_s: f64) -> String {
         s.compute_ns as f64 * 1e-3,
         t.overruns()
     )
+}
+
+/// Resident memory of this process, sampled by the main thread.
+struct Rss {
+    first: Option<u64>,
+    last: u64,
+    max: u64,
+    samples: u64,
+}
+
+impl Rss {
+    fn new() -> Self {
+        Self {
+            first: None,
+            last: 0,
+            max: 0,
+            samples: 0,
+        }
+    }
+
+    /// Resident bytes from `/proc/self/statm` (pages).
+    fn read() -> Option<u64> {
+        let text = std::fs::read_to_string("/proc/self/statm").ok()?;
+        let pages: u64 = text.split_whitespace().nth(1)?.parse().ok()?;
+        Some(pages * 4096)
+    }
+
+    fn sample(&mut self) {
+        if let Some(b) = Self::read() {
+            self.first.get_or_insert(b);
+            self.last = b;
+            self.max = self.max.max(b);
+            self.samples += 1;
+        }
+    }
+
+    fn print(&self) {
+        let mb = |b: u64| b as f64 / (1024.0 * 1024.0);
+        if let Some(first) = self.first {
+            println!(
+                "  resident memory: {:.1} MiB at the first sample, {:.1} MiB at the end, {:.1} MiB at most ({} samples)",
+                mb(first),
+                mb(self.last),
+                mb(self.max),
+                self.samples
+            );
+        }
+    }
+}
+
+/// Exact percentile of sorted samples (nearest rank).
+fn percentile(sorted: &[u32], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1;
+    f64::from(sorted[i])
 }
 
 fn print_summary(o: &RunOutcome, elapsed_s: f64) {
@@ -488,6 +556,18 @@ fn print_summary(o: &RunOutcome, elapsed_s: f64) {
         q(0.99),
         t.worst_compute_ns() as f64 * 1e-3
     );
+    if !o.compute_ns.is_empty() {
+        let mut v = o.compute_ns.clone();
+        v.sort_unstable();
+        println!(
+            "  cycle compute (measured, every cycle): median {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs over {} cycles",
+            percentile(&v, 0.5) * 1e-3,
+            percentile(&v, 0.99) * 1e-3,
+            percentile(&v, 0.999) * 1e-3,
+            percentile(&v, 1.0) * 1e-3,
+            v.len()
+        );
+    }
     let l = |p: f64| {
         t.lateness()
             .quantile_ns(p)

@@ -73,6 +73,10 @@ pub struct DaemonConfig {
     pub seed: u64,
     /// Stop after this long (s); `None`: until SIGINT/SIGTERM.
     pub duration_s: Option<f64>,
+    /// Measurement mode: record every cycle's compute time (wake-up to hand-off, ns)
+    /// in a buffer allocated before the loop, for exact percentiles in the summary;
+    /// at most this many cycles (0: off).
+    pub measure_cycles: usize,
 }
 
 impl DaemonConfig {
@@ -94,6 +98,7 @@ impl DaemonConfig {
             rt: RtSettings::default(),
             seed: 2005,
             duration_s: None,
+            measure_cycles: 0,
         }
     }
 

@@ -198,6 +198,7 @@ pub struct ControlThread {
     last_fresh_ns: u64,
     previous: Option<MeasuredState>,
     stop: Arc<AtomicBool>,
+    compute_ns: Vec<u32>,
 }
 
 impl ControlThread {
@@ -234,6 +235,7 @@ impl ControlThread {
             last_fresh_ns: now_ns(),
             previous: None,
             stop,
+            compute_ns: Vec::with_capacity(config.measure_cycles),
         }
     }
 
@@ -248,15 +250,16 @@ impl ControlThread {
     }
 
     /// Ends the run: the robot holds where it is (the last setpoint, written again),
-    /// the simulator stops; returns the summary.
-    pub fn finish(mut self) -> Summary {
+    /// the simulator stops; returns the summary and, in measurement mode, every
+    /// cycle's compute time (ns, in cycle order).
+    pub fn finish(mut self) -> (Summary, Vec<u32>) {
         let _ = self.cycle.hold(&mut self.backend);
         if let Some(t) = self.backend.sim_truth() {
             self.summary.sim_contacts = t.contacts.events;
             self.summary.sim_max_penetration_m = t.contacts.max_penetration_m;
         }
         self.backend.shutdown();
-        self.summary
+        (self.summary, self.compute_ns)
     }
 
     /// One cycle after the timer's `tick` (see the module docs).
@@ -532,6 +535,11 @@ impl ControlThread {
         }
         let end = now_ns();
         self.summary.compute_ns = end.saturating_sub(tick.woke_ns);
+        if self.compute_ns.len() < self.compute_ns.capacity() {
+            // Within the capacity allocated before the loop: no allocation.
+            self.compute_ns
+                .push(u32::try_from(self.summary.compute_ns).unwrap_or(u32::MAX));
+        }
         self.summary.timing.record(tick, end);
         self.ports.summary.store(self.summary);
     }

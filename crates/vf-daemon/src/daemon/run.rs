@@ -87,12 +87,14 @@ pub struct RunOutcome {
     pub summary: Summary,
     /// The IO thread's.
     pub io: IoSummary,
+    /// Measurement mode: every cycle's compute time, ns (empty otherwise).
+    pub compute_ns: Vec<u32>,
 }
 
 /// A running daemon: its threads and the summary cell.
 pub struct Daemon {
     stop: Arc<AtomicBool>,
-    control: Option<JoinHandle<Summary>>,
+    control: Option<JoinHandle<(Summary, Vec<u32>)>>,
     io: Option<JoinHandle<IoSummary>>,
     summary: CellReader<Summary>,
     prefix: String,
@@ -280,17 +282,21 @@ impl Daemon {
     /// Stops: the robot holds, the last records are published, the threads end.
     pub fn stop(mut self) -> RunOutcome {
         self.stop.store(true, Ordering::Release);
-        let summary = self
+        let (summary, compute_ns) = self
             .control
             .take()
             .and_then(|h| h.join().ok())
-            .unwrap_or_else(|| *self.summary.latest().0);
+            .unwrap_or_else(|| (*self.summary.latest().0, Vec::new()));
         let io = self
             .io
             .take()
             .and_then(|h| h.join().ok())
             .unwrap_or_default();
-        RunOutcome { summary, io }
+        RunOutcome {
+            summary,
+            io,
+            compute_ns,
+        }
     }
 }
 
@@ -314,7 +320,7 @@ fn control_main(
     duration_cycles: Option<u64>,
     warnings: mpsc::Sender<Vec<String>>,
     done: &AtomicBool,
-) -> Summary {
+) -> (Summary, Vec<u32>) {
     let lines = match apply_to_current_thread(&rt) {
         Ok(report) => report.warnings().collect(),
         Err(e) => vec![format!("real-time settings: {e}")],
@@ -331,7 +337,7 @@ fn control_main(
         thread.run_cycle(&tick);
         cycles += 1;
     }
-    let summary = thread.finish();
+    let out = thread.finish();
     done.store(true, Ordering::Release);
-    summary
+    out
 }
