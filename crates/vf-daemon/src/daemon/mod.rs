@@ -41,6 +41,7 @@
 mod backend;
 mod config;
 mod control;
+mod harness;
 mod io;
 mod run;
 mod session;
@@ -50,6 +51,7 @@ pub use config::{BackendKind, ConfigError, DaemonConfig, ForceSource, Mode};
 pub use control::{
     ControlPorts, ControlThread, HOLD_CODES, LIMITER_CODES, Published, SAFETY_CODES, Summary,
 };
+pub use harness::{HARNESS_CLIENT, Harness};
 pub use io::{IO_POLL, IoPorts, IoSummary, run_io};
 pub use run::{
     Daemon, DaemonError, RING_RECORDS, RunOutcome, SceneInfo, load_scenes, scene_prefix,
