@@ -72,6 +72,9 @@ pub const HOLD_CODES: usize = 15;
 /// Safety codes.
 pub const SAFETY_CODES: usize = 7;
 
+/// The control thread hands its summary to the main thread every this many cycles.
+pub const SUMMARY_EVERY: u64 = 16;
+
 /// What the control thread has done so far (fixed size; read by the main thread for
 /// the status line and the summary).
 #[derive(Clone, Copy, Debug)]
@@ -541,7 +544,11 @@ impl ControlThread {
                 .push(u32::try_from(self.summary.compute_ns).unwrap_or(u32::MAX));
         }
         self.summary.timing.record(tick, end);
-        self.ports.summary.store(self.summary);
+        // The main thread reads it for a status line a few times a second: every 16th
+        // cycle is plenty, and saves copying a kilobyte every cycle.
+        if self.summary.cycles % SUMMARY_EVERY == 1 {
+            self.ports.summary.store(self.summary);
+        }
     }
 
     /// The loop (for tests).

@@ -185,6 +185,12 @@ impl Harness {
 
     /// The control thread's summary.
     pub fn summary(&mut self) -> Summary {
+        *self.thread.summary()
+    }
+
+    /// The summary as the main thread would read it (stored every
+    /// [`super::control::SUMMARY_EVERY`] cycles).
+    pub fn published_summary(&mut self) -> Summary {
         *self.summary.latest().0
     }
 }

@@ -49,7 +49,8 @@ mod session;
 pub use backend::DaemonBackend;
 pub use config::{BackendKind, ConfigError, DaemonConfig, ForceSource, Mode};
 pub use control::{
-    ControlPorts, ControlThread, HOLD_CODES, LIMITER_CODES, Published, SAFETY_CODES, Summary,
+    ControlPorts, ControlThread, HOLD_CODES, LIMITER_CODES, Published, SAFETY_CODES, SUMMARY_EVERY,
+    Summary,
 };
 pub use harness::{HARNESS_CLIENT, Harness};
 pub use io::{IO_POLL, IoPorts, IoSummary, run_io};
