@@ -362,11 +362,16 @@ impl ControlThread {
             (Mode::Teleop, _) => InputKind::Velocity,
         };
         let sample = *self.ports.input.latest().0;
-        if sample.kind != wanted || sample.serial == 0 {
+        if sample.serial == 0 {
             return (hold, SafetyCode::CommandTimeout);
         }
+        // Before the kind: the holder's command of the wrong kind (a force in
+        // teleoperation) is a rejected command too, not a silent holder.
         if !sample.valid {
             return (hold, SafetyCode::CommandRejected);
+        }
+        if sample.kind != wanted {
+            return (hold, SafetyCode::CommandTimeout);
         }
         if now.saturating_sub(sample.received_ns) > self.timeouts.command_ns {
             return (hold, SafetyCode::CommandTimeout);
