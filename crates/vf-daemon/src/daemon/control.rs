@@ -362,7 +362,8 @@ impl ControlThread {
             (Mode::Teleop, _) => InputKind::Velocity,
         };
         let sample = *self.ports.input.latest().0;
-        if sample.serial == 0 {
+        // Nothing yet, or only an earlier lease's command: no command of this lease.
+        if sample.serial <= intent.lease_start_serial {
             return (hold, SafetyCode::CommandTimeout);
         }
         // Before the kind: the holder's command of the wrong kind (a force in

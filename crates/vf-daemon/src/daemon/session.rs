@@ -29,7 +29,9 @@
 //!   previous command until the watchdog.
 //! * **Sequence numbers.** A holder's command whose `seq` is not above the last
 //!   accepted one of its kind is rejected (`StaleSeq`): a delayed duplicate never
-//!   overrides a newer command. A new lease starts the count afresh.
+//!   overrides a newer command. A new lease starts the count afresh, and without a
+//!   command: the previous holder's last one (still fresh after a quick take-over) is
+//!   not applied under the new lease ([`Intent::lease_start_serial`]).
 //! * **The simulated hand is the world, not a command.** `sim/hand_force` records are
 //!   accepted from the lease holder only (the operator process that enabled), bounded
 //!   like `servo_cf`; a hand that falls silent for `command_timeout` lets go (zero
@@ -68,6 +70,9 @@ pub struct Intent {
     pub lease_holder: u64,
     /// When the holder was last heard (ns, daemon clock).
     pub holder_seen_ns: u64,
+    /// The newest [`InputSample::serial`] when the current lease began: samples up to
+    /// it are an earlier lease's, not this holder's.
+    pub lease_start_serial: u64,
     /// The command counters for the state record.
     pub commands: CommandStatusWire,
 }
@@ -194,6 +199,7 @@ impl Session {
                 gains_epoch: 0,
                 lease_holder: 0,
                 holder_seen_ns: 0,
+                lease_start_serial: 0,
                 commands: CommandStatusWire::ZERO,
             },
             last_force_seq: 0,
@@ -303,10 +309,12 @@ impl Session {
             RequestKind::Enable => {
                 let i = &mut self.intent;
                 if i.lease_holder != req.client_id {
-                    // A new lease: its commands count their sequence afresh.
+                    // A new lease: its commands count their sequence afresh, and the
+                    // previous lease's last command is not the new holder's.
                     self.last_force_seq = 0;
                     self.last_velocity_seq = 0;
                     self.last_hand_seq = 0;
+                    i.lease_start_serial = self.serial;
                 }
                 i.lease_holder = req.client_id;
                 i.commands.lease_holder = req.client_id;
