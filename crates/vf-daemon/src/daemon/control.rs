@@ -368,11 +368,17 @@ impl ControlThread {
             (Mode::Teleop, _) => InputKind::Velocity,
         };
         let sample = *self.ports.input.latest().0;
-        if sample.kind != wanted || sample.serial == 0 {
+        // Nothing yet, or only an earlier lease's command: no command of this lease.
+        if sample.serial <= intent.lease_start_serial {
             return (hold, SafetyCode::CommandTimeout);
         }
+        // Before the kind: the holder's command of the wrong kind (a force in
+        // teleoperation) is a rejected command too, not a silent holder.
         if !sample.valid {
             return (hold, SafetyCode::CommandRejected);
+        }
+        if sample.kind != wanted {
+            return (hold, SafetyCode::CommandTimeout);
         }
         if now.saturating_sub(sample.received_ns) > self.timeouts.command_ns {
             return (hold, SafetyCode::CommandTimeout);

@@ -79,6 +79,7 @@ impl Harness {
             k_r: scene.controller.k_r,
             gains_epoch: 0,
             lease_holder: HARNESS_CLIENT,
+            lease_start_serial: 0,
             holder_seen_ns: now_ns(),
             commands: CommandStatusWire::ZERO,
         };
