@@ -361,16 +361,23 @@ fn cmd_run(args: RunArgs) -> ExitCode {
     if tty {
         println!();
     }
+    // Stopped by a signal or by --duration before the operator finished: a clean
+    // stop (exit 0), the operator is ended and said so.
+    let mut operator_stopped = false;
     if let Some(mut c) = child.take()
         && operator_status.is_none()
     {
         let _ = c.kill();
-        operator_status = c.wait().ok();
+        let _ = c.wait();
+        operator_stopped = true;
     }
     rss.sample();
     let outcome = daemon.stop();
     print_summary(&outcome, started.elapsed().as_secs_f64());
     rss.print();
+    if operator_stopped {
+        println!("operator process: stopped with the daemon before it finished the path");
+    }
     match operator_status {
         Some(s) if !s.success() => {
             println!("operator process: {s}");
