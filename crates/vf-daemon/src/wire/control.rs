@@ -93,7 +93,8 @@ pub struct Response {
     pub reject_reason: u32,
     /// `BadValue`: the [`FieldCode`] of the offending field; 0 otherwise.
     pub field: u32,
-    /// The operating state after the request ([`OperatingStateCode`]).
+    /// The operating state the control thread last published ([`OperatingStateCode`]):
+    /// from before the request (an `Enable` shows in the following state records).
     pub operating_state: u32,
     /// The mode after the request ([`super::ModeCode`]).
     pub mode: u32,
