@@ -43,6 +43,9 @@ MODULE_BUDGET_S = 120.0
 DEFLECTION = 0.8
 # Driving ends here (or at the path's at-end flag).
 PROGRESS_DONE = 0.995
+# With no new state for this long the client sends its last deflection again (half the
+# daemon's default command timeout, 0.1 s).
+KEEP_ALIVE_S = 0.05
 
 # --- what the document says ---------------------------------------------------------
 
@@ -460,46 +463,49 @@ def test_teleop_drive_along_path_then_no_contact(client, daemon):
     wrong = client.request("Ping", version=2)
     assert (wrong.accepted, wrong.reject_reason, wrong.detail_u64) == (
         0, REJECT["WrongVersion"], 1)
-    enabled = client.wait_state()
-    for _ in range(100):
-        if enabled.operating_state == OPSTATE["Enabled"]:
-            break
-        # The lease is ours: another client's Enable is refused with our id; a request of
-    # another version is refused with the daemon's.
-    other = client.client_id ^ 0x5A5A_5A5A_5A5A_5A5A
-    held = client.request("Enable", client_id=other)
-    assert (held.accepted, held.reject_reason, held.detail_u64, held.lease_holder) == (
-        0, REJECT["LeaseHeld"], client.client_id, client.client_id)
-    wrong = client.request("Ping", version=2)
-    assert (wrong.accepted, wrong.reject_reason, wrong.detail_u64) == (
-        0, REJECT["WrongVersion"], 1)
-    enabled = client.wait_state()
-    assert enabled.operating_state == OPSTATE["Enabled"]
-    assert enabled.commands.lease_holder == client.client_id
-
-    # Drive: one deflection per new state, 0.8 x the path tangent in the tool frame.
+    # Drive: one deflection per new state, 0.8 x the path tangent in the tool frame, from
+    # right after the Enable (the holder must keep sending: a command timeout holds the
+    # robot, a lease timeout ends the lease). Should the states stop for a while, the
+    # last deflection goes again so that the lease lives; such gaps are recorded.
     seen_safety, seen_hold, seen_opstate, seen_reject = Counter(), Counter(), Counter(), Counter()
     seen_limiter = Counter()
-    before_first_accept = Counter()
-    driving = False
-    sent = 0
-    started = time.monotonic()
+    before_driving = Counter()
+    driving = None  # the first state of the drive: our command taken, robot enabled
+    sent = resent = 0
+    started = last_state_at = time.monotonic()
+    largest_gap_s = 0.0
     last_seq = None
     state = None
+    deflection = [0.0, 0.0, 0.0]
     while True:
         assert daemon.remaining() > 0, (
             f"the tip did not reach the end of the path within the budget: progress "
             f"{state.path.progress if state else float('nan'):.4f}, safety seen "
-            f"{dict(seen_safety)}, holds seen {dict(seen_hold)}")
-        client.listener.timed_wait(iox2.Duration.from_millis(20))
+            f"{dict(seen_safety)}, holds seen {dict(seen_hold)}, before driving "
+            f"{dict(before_driving)}")
+        client.listener.timed_wait(iox2.Duration.from_millis(10))
         s = client.newest("state")
+        now = time.monotonic()
         if s is None or s.seq == last_seq:
+            if now - last_state_at > KEEP_ALIVE_S:
+                client.send_deflection(deflection)
+                resent += 1
+                last_state_at = now
             continue
-        state, last_seq = s, s.seq
-        assert s.commands.lease_holder == client.client_id, "lost the lease while driving"
-        if not driving and s.commands.accepted > accepted_before:
-            driving = True  # our first command has reached the controller
-        if driving:
+        largest_gap_s = max(largest_gap_s, now - last_state_at)
+        state, last_seq, last_state_at = s, s.seq, now
+        if (driving is None and s.commands.accepted > accepted_before
+                and s.operating_state == OPSTATE["Enabled"]):
+            driving = s
+        if driving is not None:
+            assert s.commands.lease_holder == client.client_id, (
+                f"lost the lease while driving: state seq {s.seq} (drive from {driving.seq}), "
+                f"{now - started:.3f} s after the Enable, {sent} commands sent, "
+                f"{s.commands.accepted} accepted, {s.commands.rejected} rejected (last "
+                f"{name_of(CMD_REJECT, s.commands.last_reject_reason)}), operating state "
+                f"{name_of(OPSTATE, s.operating_state)}, safety {name_of(SAFETY, s.safety)}, "
+                f"largest gap between states {largest_gap_s * 1e3:.0f} ms\n"
+                f"{daemon.output()[-3000:]}")
             seen_safety[name_of(SAFETY, s.safety)] += 1
             seen_hold[name_of(HOLD, s.hold.code)] += 1
             seen_opstate[name_of(OPSTATE, s.operating_state)] += 1
@@ -507,20 +513,22 @@ def test_teleop_drive_along_path_then_no_contact(client, daemon):
             if s.commands.rejected:
                 seen_reject[name_of(CMD_REJECT, s.commands.last_reject_reason)] += 1
         else:
-            before_first_accept[name_of(SAFETY, s.safety)] += 1
+            before_driving[f"{name_of(OPSTATE, s.operating_state)}/"
+                           f"{name_of(SAFETY, s.safety)}"] += 1
         if s.path.valid and (s.path.progress >= PROGRESS_DONE or s.path.flags & 0b10):
             break
         tangent = list(s.path.tangent_robot) if s.path.valid else [0.0, 0.0, 0.0]
-        client.send_deflection(robot_to_tool(s.tip_orientation_robot_xyzw,
-                                             [DEFLECTION * t for t in tangent]))
+        deflection = robot_to_tool(s.tip_orientation_robot_xyzw, [DEFLECTION * t for t in tangent])
+        client.send_deflection(deflection)
         sent += 1
     drive_s = time.monotonic() - started
-    report = (f"drove {drive_s:.1f} s, {sent} commands; while driving: safety {dict(seen_safety)}, "
-              f"holds {dict(seen_hold)}, operating states {dict(seen_opstate)}, command rejects "
-              f"{dict(seen_reject)}, limiters {dict(seen_limiter)}; safety before the first "
-              f"command took effect: {dict(before_first_accept)}")
+    report = (f"drove {drive_s:.1f} s, {sent} commands ({resent} sent again after a gap; "
+              f"largest gap between states {largest_gap_s * 1e3:.0f} ms); while driving: "
+              f"safety {dict(seen_safety)}, holds {dict(seen_hold)}, operating states "
+              f"{dict(seen_opstate)}, command rejects {dict(seen_reject)}, limiters "
+              f"{dict(seen_limiter)}; before (operating state/safety): {dict(before_driving)}")
     print(report)
-    assert driving, report
+    assert driving is not None, report
     assert state.path.progress >= PROGRESS_DONE or state.path.flags & 0b10, report
     # While driving: no daemon hold, no controller hold, always enabled, nothing rejected.
     assert set(seen_safety) == {"None"}, report
@@ -529,9 +537,10 @@ def test_teleop_drive_along_path_then_no_contact(client, daemon):
     assert state.commands.rejected == 0, report
     assert state.commands.accepted >= 1
     assert state.commands.last_reject_reason == CMD_REJECT["None"]
-    # Between the Enable and the first command's arrival the holder has sent no command
-    # yet: in teleoperation that is a command timeout, for a cycle or two.
-    assert set(before_first_accept) <= {"CommandTimeout", "None"}, report
+    # Until the Enable and the first command reach the control thread: disabled with no
+    # lease, or enabled and holding for a cycle for want of a command.
+    assert set(before_driving) <= {"Disabled/NoLease", "Enabled/CommandTimeout",
+                                   "Enabled/None"}, report
 
     disable = client.request("Disable")
     assert disable.accepted == 1
