@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs what this machine is missing, then runs every check and test of the project:
 # formatting, lints, rustdoc, all Rust tests (unit, integration, doc tests, benchmarks
-# run once as tests, examples built) and the Python fixture tests.
+# run once as tests, examples built) and the Python tests (fixture generators; the IPC
+# document's ctypes layouts against the Rust ones; a client written from docs/ipc.md
+# alone driving the daemon `vfd`).
 #
 # Usage: scripts/check.sh            (from anywhere; needs root or sudo only to install
 #                                     apt packages that are missing)
@@ -43,7 +45,7 @@ if [ "${VF_SKIP_INSTALL:-0}" != 1 ]; then
     if [ ! -x .venv/bin/python ]; then
         python3 -m venv .venv
     fi
-    if ! .venv/bin/python -c 'import numpy, scipy, pinocchio, pytest' >/dev/null 2>&1; then
+    if ! .venv/bin/python -c 'import numpy, scipy, pinocchio, pytest, iceoryx2' >/dev/null 2>&1; then
         .venv/bin/python -m pip install --quiet --upgrade pip
         .venv/bin/python -m pip install --quiet -r requirements-dev.txt
     fi
@@ -65,7 +67,22 @@ cargo test --release --workspace --all-targets
 say "Rust doc tests"
 cargo test --release --workspace --doc
 
-say "Python tests (fixture generators reproduce the committed fixtures)"
-.venv/bin/python -m pytest -q tests/python
+# The Python IPC tests run the daemon and the layout printer. `cargo test --all-targets`
+# leaves `vfd` in the target directory (its integration tests need it) but builds the
+# examples as tests only, so print_layout is built here, with vfd in the same command
+# so that both surely come from this tree (the test step built most of what they need).
+# VFD_BIN and VF_PRINT_LAYOUT_BIN point the tests at them, in CARGO_TARGET_DIR if set.
+say "building vfd and print_layout for the Python IPC tests"
+cargo build --release -p vf-daemon --bin vfd --example print_layout
+target_dir=$(cargo metadata --format-version 1 --no-deps |
+    python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
+export VFD_BIN="$target_dir/release/vfd"
+export VF_PRINT_LAYOUT_BIN="$target_dir/release/examples/print_layout"
+for exe in "$VFD_BIN" "$VF_PRINT_LAYOUT_BIN"; do
+    [ -x "$exe" ] || { echo "missing $exe" >&2; exit 1; }
+done
+
+say "Python tests (fixtures reproduced; docs/ipc.md's layouts; a client from docs/ipc.md drives vfd)"
+.venv/bin/python -m pytest -q -rs tests/python
 
 say "all checks passed"
