@@ -16,7 +16,8 @@ use vf_sim::physics::{SimSettings, Simulator, ToolMount};
 use crate::ipc::{DaemonOptions, DaemonPorts, IpcError, default_prefix};
 use crate::rt::sched::DEFAULT_STACK_PREFAULT_BYTES;
 use crate::rt::{
-    CellReader, PeriodicTimer, apply_to_current_thread, latest_cell, prefault_stack, spsc_ring,
+    CellReader, PeriodicTimer, RtOutcome, apply_to_current_thread, exclude_cpu_from_current_thread,
+    latest_cell, prefault_stack, spsc_ring,
 };
 
 use super::backend::DaemonBackend;
@@ -163,6 +164,19 @@ impl Daemon {
             .map_err(|e| DaemonError::Controller(e.to_string()))?;
         // Open the ports before the robot starts: a second daemon stops here.
         let ports = DaemonPorts::open(&prefix, &DaemonOptions::default())?;
+        // The control thread's CPU stays its own: this thread, and the simulator, the
+        // IO thread and any process started from here (they inherit the mask), keep
+        // off it.
+        let mut early_warnings = Vec::new();
+        if let Some(cpu) = config.rt.cpu {
+            match exclude_cpu_from_current_thread(cpu) {
+                Ok(RtOutcome::Refused { errno }) => early_warnings.push(format!(
+                    "could not keep the other threads off CPU {cpu} (error {errno}); the control thread shares it"
+                )),
+                Ok(_) => {}
+                Err(e) => early_warnings.push(format!("CPU {cpu}: {e}")),
+            }
+        }
         let backend = match config.backend {
             BackendKind::Sim => {
                 let settings = SimSettings {
@@ -237,7 +251,8 @@ impl Daemon {
                 .spawn(move || control_main(thread, rt, period_ns, duration_cycles, warn_tx, &done))
                 .map_err(|_| DaemonError::Thread("control"))?
         };
-        let rt_warnings = warn_rx.recv().unwrap_or_default();
+        let mut rt_warnings = early_warnings;
+        rt_warnings.extend(warn_rx.recv().unwrap_or_default());
         Ok(Self {
             stop,
             control: Some(control),

@@ -87,5 +87,8 @@ pub use cell::{CellReader, CellWriter, latest_cell};
 pub use error::RtError;
 pub use histogram::{CycleStats, HISTOGRAM_BINS, LatenessHistogram};
 pub use ring::{Consumer, Full, Producer, spsc_ring};
-pub use sched::{RtOutcome, RtReport, RtSettings, apply_to_current_thread, prefault_stack};
+pub use sched::{
+    RtOutcome, RtReport, RtSettings, apply_to_current_thread, exclude_cpu_from_current_thread,
+    prefault_stack,
+};
 pub use timer::{PeriodicTimer, Tick, now_ns};

@@ -273,6 +273,46 @@ fn pin_to_cpu(cpu: usize) -> i32 {
     }
 }
 
+/// Keeps the calling thread (and the threads and processes it starts afterwards, which
+/// inherit its mask) off `cpu`: its affinity becomes every configured CPU but `cpu`.
+/// The daemon calls it on its main thread before it starts the simulator, the IO
+/// thread and the operator, so that the CPU the control thread is pinned to stays the
+/// control thread's (its caches stay warm between cycles).
+///
+/// # Errors
+/// [`RtError::Cpu`] when `cpu` is not a CPU of this machine. A refusal by the system
+/// (or a machine with one CPU, where nothing is left) is [`RtOutcome::Refused`] or
+/// [`RtOutcome::NotRequested`], not an error.
+pub fn exclude_cpu_from_current_thread(cpu: usize) -> Result<RtOutcome, RtError> {
+    let cpus = configured_cpus();
+    if cpu >= cpus {
+        return Err(RtError::Cpu { cpu, cpus });
+    }
+    if cpus < 2 {
+        return Ok(RtOutcome::NotRequested);
+    }
+    // SAFETY: `cpu_set_t` is a bit array, for which all-zero bytes are the empty set.
+    let mut set: libc::cpu_set_t = unsafe { MaybeUninit::zeroed().assume_init() };
+    for other in (0..cpus).filter(|&c| c != cpu) {
+        // SAFETY: `other < cpus <= CPU_SETSIZE`, the set's capacity.
+        unsafe { libc::CPU_SET(other, &mut set) };
+    }
+    // SAFETY: `set` is a valid `cpu_set_t` of the size given; `pthread_self` is the
+    // calling thread. The call returns an error number, it does not set errno.
+    let rc = unsafe {
+        libc::pthread_setaffinity_np(
+            libc::pthread_self(),
+            std::mem::size_of::<libc::cpu_set_t>(),
+            &set,
+        )
+    };
+    Ok(if rc == 0 {
+        RtOutcome::Applied
+    } else {
+        RtOutcome::Refused { errno: rc }
+    })
+}
+
 /// Touches `bytes` of the calling thread's stack below the caller's frame, so that
 /// those pages are present (and, after `mlockall`, locked) before the control loop
 /// starts. Takes about a microsecond per 4 KB page.
