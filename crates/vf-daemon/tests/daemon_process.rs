@@ -868,3 +868,42 @@ fn sigint_stops_a_daemon_with_exit_0_a_summary_and_no_presence_left() {
     assert!(out.contains("states published (0 failed)"), "{out}");
     assert_eq!(daemon_status(&prefix).unwrap(), DaemonStatus::NotRunning);
 }
+
+/// The short form of the 10-minute run of BENCHMARKS.md: a teleoperated daemon on the
+/// simulated robot with a client commanding on every state for about 20 s; the
+/// resident memory the daemon samples once a second must not grow (a leak of one
+/// allocation per cycle or per command would add megabytes over 20,000 cycles).
+#[test]
+fn the_daemons_resident_memory_does_not_grow_while_a_client_commands_every_cycle() {
+    let prefix = unique_prefix("memory");
+    let daemon = Proc::daemon(&prefix, &["--mode", "teleop"]);
+    let mut client = attach(&prefix);
+    client.enable().expect("enable");
+    let start = std::time::Instant::now();
+    let mut sent = 0u64;
+    while start.elapsed() < Duration::from_secs(20) {
+        if client.wait_state(Duration::from_millis(200)).is_ok() {
+            client.send_velocity([0.0; 3]).expect("send");
+            sent += 1;
+        }
+    }
+    let _ = client.disable();
+    let out = stop_daemon(daemon, libc::SIGINT);
+    let line = out
+        .lines()
+        .find(|l| l.contains("resident memory:"))
+        .unwrap_or_else(|| panic!("no resident memory line: {out}"));
+    // "resident memory: A MiB at the first sample, B MiB at the end, C MiB at most (N samples)"
+    let mib: Vec<f64> = line
+        .split_whitespace()
+        .filter_map(|w| w.parse::<f64>().ok())
+        .collect();
+    assert!(mib.len() >= 3, "{line}");
+    let (first, end, max) = (mib[0], mib[1], mib[2]);
+    println!("{sent} commands; {line}");
+    assert!(sent > 5_000, "the client commanded {sent} times");
+    assert!(
+        max - first < 4.0 && end - first < 4.0,
+        "the resident memory grew: {line}"
+    );
+}

@@ -5,7 +5,7 @@
 //!         [--robot sim|kinematic] [--force-source sensor|servo_cf] [--prefix P]
 //!         [--command-timeout S] [--lease-timeout S] [--measurement-timeout S]
 //!         [--max-force N] [--max-deflection D] [--priority 1..99] [--cpu N]
-//!         [--lock-memory] [--seed N] [--duration S]
+//!         [--lock-memory] [--no-realtime] [--seed N] [--duration S] [--measure]
 //!         [--with-operator [--subject N] [--operator-time-limit S]]
 //! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
 //!         [--seed N] [--prefix P] [--time-limit S]
@@ -31,6 +31,7 @@ use vf_daemon::daemon::{
     SAFETY_CODES, SceneInfo, Summary, load_scenes,
 };
 use vf_daemon::operator::{OperatorConfig, run_operator};
+use vf_daemon::rt::RtSettings;
 use vf_daemon::wire::{HoldCode, LimiterCode, SafetyCode};
 
 fn bundled_scene() -> PathBuf {
@@ -115,6 +116,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--priority" => c.rt.priority = Some(number(value(&mut it, a)?, a)?),
             "--cpu" => c.rt.cpu = Some(number(value(&mut it, a)?, a)?),
             "--lock-memory" => c.rt.lock_memory = true,
+            "--no-realtime" => c.rt = RtSettings::default(),
             "--seed" => c.seed = number(value(&mut it, a)?, a)?,
             "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
             "--measure" => measure = true,

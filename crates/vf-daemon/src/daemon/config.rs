@@ -67,7 +67,9 @@ pub struct DaemonConfig {
     /// Largest accepted `servo_cv` deflection per axis (full deflection is 1). Default
     /// 1.
     pub max_deflection: f64,
-    /// Real-time scheduling of the control thread.
+    /// Real-time scheduling of the control thread. Default: everything asked for
+    /// ([`DaemonConfig::realtime_defaults`]); what the system refuses is one warning
+    /// line each, and the daemon runs without it.
     pub rt: RtSettings,
     /// Seed of the simulator's noise.
     pub seed: u64,
@@ -95,10 +97,22 @@ impl DaemonConfig {
             measurement_timeout_s: 0.02,
             max_force_n: 20.0,
             max_deflection: 1.0,
-            rt: RtSettings::default(),
+            rt: Self::realtime_defaults(),
             seed: 2005,
             duration_s: None,
             measure_cycles: 0,
+        }
+    }
+
+    /// What the daemon asks for unless told otherwise: `SCHED_FIFO` priority 80, the
+    /// control thread pinned to the last CPU (the others keep off it) when there are
+    /// two or more, and `mlockall`.
+    pub fn realtime_defaults() -> RtSettings {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        RtSettings {
+            priority: Some(80),
+            cpu: (cpus >= 2).then(|| cpus - 1),
+            lock_memory: true,
         }
     }
 
