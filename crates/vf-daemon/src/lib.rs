@@ -11,9 +11,11 @@
 //! | [`ipc`] | the iceoryx2 services (CRTK names) and the client library |
 //! | [`daemon`] | the control and IO threads, the lease and safety policy, start and stop |
 //! | [`operator`] | `vfd operator`: the simulated operator as a client process |
+//! | [`record`] | recording every cycle to MCAP, off the control thread |
 
 pub mod daemon;
 pub mod ipc;
 pub mod operator;
+pub mod record;
 pub mod rt;
 pub mod wire;

@@ -6,6 +6,7 @@
 //!         [--command-timeout S] [--lease-timeout S] [--measurement-timeout S]
 //!         [--max-force N] [--max-deflection D] [--priority 1..99] [--cpu N]
 //!         [--lock-memory] [--no-realtime] [--seed N] [--duration S] [--measure]
+//!         [--record FILE.mcap]
 //!         [--with-operator [--subject N] [--operator-time-limit S]]
 //! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
 //!         [--seed N] [--prefix P] [--time-limit S]
@@ -120,6 +121,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--seed" => c.seed = number(value(&mut it, a)?, a)?,
             "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
             "--measure" => measure = true,
+            "--record" => c.record = Some(PathBuf::from(value(&mut it, a)?)),
             "--with-operator" => with_operator = true,
             "--subject" => subject = number(value(&mut it, a)?, a)?,
             "--operator-time-limit" => operator_time_limit_s = number(value(&mut it, a)?, a)?,
@@ -377,6 +379,18 @@ fn cmd_run(args: RunArgs) -> ExitCode {
     let outcome = daemon.stop();
     print_summary(&outcome, started.elapsed().as_secs_f64());
     rss.print();
+    if let Some(r) = &outcome.record {
+        println!(
+            "  recording: {} cycles to {} ({:.1} MiB), {} dropped{}",
+            r.cycles,
+            r.path.display(),
+            r.bytes as f64 / (1024.0 * 1024.0),
+            r.dropped,
+            r.error
+                .as_ref()
+                .map_or(String::new(), |e| format!(", error: {e}"))
+        );
+    }
     if operator_stopped {
         println!("operator process: stopped with the daemon before it finished the path");
     }

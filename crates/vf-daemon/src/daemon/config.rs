@@ -79,6 +79,8 @@ pub struct DaemonConfig {
     /// in a buffer allocated before the loop, for exact percentiles in the summary;
     /// at most this many cycles (0: off).
     pub measure_cycles: usize,
+    /// Record every cycle to this MCAP file (`None`: no recording).
+    pub record: Option<PathBuf>,
 }
 
 impl DaemonConfig {
@@ -101,6 +103,7 @@ impl DaemonConfig {
             seed: 2005,
             duration_s: None,
             measure_cycles: 0,
+            record: None,
         }
     }
 

@@ -33,6 +33,8 @@ use crate::wire::{
     OperatingStateMsg, SafetyCode, flag,
 };
 
+use crate::record::{CycleInput, InputCode};
+
 use super::backend::DaemonBackend;
 use super::config::{DaemonConfig, ForceSource, Mode};
 use super::session::{HandSample, InputKind, InputSample, Intent, mode_code};
@@ -40,6 +42,8 @@ use super::session::{HandSample, InputKind, InputSample, Intent, mode_code};
 /// One cycle's records, as the IO thread publishes them.
 #[derive(Clone, Copy, Debug)]
 pub struct Published {
+    /// What the cycle consumed (recorded, not published).
+    pub input: CycleInput,
     /// The fixture state.
     pub state: FixtureState,
     /// `measured_js`.
@@ -56,6 +60,7 @@ impl Published {
     /// All zero.
     pub const fn zeroed() -> Self {
         Self {
+            input: CycleInput::zeroed(),
             state: FixtureState::zeroed(),
             measured: JointState::zeroed(),
             setpoint: JointState::zeroed(),
@@ -276,6 +281,7 @@ impl ControlThread {
             s => (LoopInput::Operator(OperatorInput::Hold), s),
         };
         self.apply_hand(now, measured.as_ref());
+        self.fill_input(tick, &intent, measured.as_ref(), &input);
         let stepped = match measured {
             Some(_) => match self.cycle.step(&self.scene, &mut self.backend, input) {
                 Ok((c, _)) => {
@@ -406,6 +412,46 @@ impl ControlThread {
         }
         let rotation = self.kin.tool_pose().rotation;
         self.backend.set_hand_force(force, &rotation);
+    }
+
+    /// What this cycle consumes, for the recording.
+    fn fill_input(
+        &mut self,
+        tick: &Tick,
+        intent: &Intent,
+        measured: Option<&MeasuredState>,
+        input: &LoopInput,
+    ) {
+        let r = &mut self.record.input;
+        r.seq = tick.index;
+        r.measured_valid = flag(measured.is_some());
+        if let Some(m) = measured {
+            r.measured_time_s = m.time_s;
+            r.measured_seq = m.seq;
+            r.measured_q.copy_from_slice(m.q.as_slice());
+            r.has_force = flag(m.force_tool_n.is_some());
+            let f = m.force_tool_n.unwrap_or_else(Vector3::zeros);
+            let t = m.torque_tool_nm.unwrap_or_else(Vector3::zeros);
+            r.force_tool_n = [f.x, f.y, f.z];
+            r.torque_tool_nm = [t.x, t.y, t.z];
+        }
+        let (code, v) = match input {
+            LoopInput::ForceSensor => (InputCode::ForceSensor, Vector3::zeros()),
+            LoopInput::Operator(OperatorInput::Hold) => (InputCode::Hold, Vector3::zeros()),
+            LoopInput::Operator(OperatorInput::HandsOn { force_tool_n }) => {
+                (InputCode::Force, *force_tool_n)
+            }
+            LoopInput::Operator(OperatorInput::Teleop { deflection_tool }) => {
+                (InputCode::Velocity, *deflection_tool)
+            }
+        };
+        r.input_code = code as u32;
+        r.input = [v.x, v.y, v.z];
+        r.enabled = flag(intent.enabled);
+        r.mode = mode_code(intent.mode).code();
+        r.enable_epoch = intent.enable_epoch;
+        r.gains_epoch = intent.gains_epoch;
+        r.gains = [intent.admittance_gain, intent.teleop_gain, intent.k_r];
     }
 
     /// Fills this cycle's records in place.

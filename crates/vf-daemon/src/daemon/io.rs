@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use crate::ipc::{DaemonPortStats, DaemonPorts};
-use crate::rt::{CellWriter, Consumer, now_ns};
+use crate::rt::{CellWriter, Consumer, Producer, now_ns};
 use crate::wire::OperatingStateCode;
 
 use super::control::Published;
@@ -30,6 +30,8 @@ pub struct IoPorts {
     pub hand: CellWriter<HandSample>,
     /// From the control thread: the records to publish.
     pub records: Consumer<Published>,
+    /// To the recorder, when recording: a copy of every record published.
+    pub recorder: Option<Producer<Published>>,
 }
 
 /// What the IO thread did.
@@ -59,6 +61,7 @@ pub fn run_io(
         mut input,
         mut hand,
         mut records,
+        mut recorder,
     } = io;
     let mut summary = IoSummary::default();
     let mut last_intent = *session.intent();
@@ -69,6 +72,10 @@ pub fn run_io(
         while let Some(result) = records.pop_with(|r| {
             let state = OperatingStateCode::from_code(r.state.operating_state)
                 .unwrap_or(OperatingStateCode::Fault);
+            if let Some(rec) = &mut recorder {
+                // Never waits: a full recorder ring drops the copy (counted there).
+                let _ = rec.push_ref(r);
+            }
             (
                 ports.publish_state(&r.state, &r.measured, &r.setpoint, &r.pose, &r.operating),
                 state,

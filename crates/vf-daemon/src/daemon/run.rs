@@ -20,6 +20,8 @@ use crate::rt::{
     latest_cell, prefault_stack, spsc_ring,
 };
 
+use crate::record::{RecordSummary, Recorder};
+
 use super::backend::DaemonBackend;
 use super::config::{BackendKind, ConfigError, DaemonConfig};
 use super::control::{ControlPorts, ControlThread, Published, Summary};
@@ -90,6 +92,8 @@ pub struct RunOutcome {
     pub io: IoSummary,
     /// Measurement mode: every cycle's compute time, ns (empty otherwise).
     pub compute_ns: Vec<u32>,
+    /// What the recorder wrote, when recording.
+    pub record: Option<RecordSummary>,
 }
 
 /// A running daemon: its threads and the summary cell.
@@ -101,6 +105,7 @@ pub struct Daemon {
     prefix: String,
     rt_warnings: Vec<String>,
     info: SceneInfo,
+    recorder: Option<Recorder>,
 }
 
 /// What a run's scene is, for reports.
@@ -213,6 +218,14 @@ impl Daemon {
             .map_err(|e| DaemonError::Controller(e.to_string()))?;
         let stop = Arc::new(AtomicBool::new(false));
         let control_done = Arc::new(AtomicBool::new(false));
+        let (recorder, recorder_in) = match &config.record {
+            Some(path) => {
+                let (r, p) = Recorder::start(path, &config.scene, run_metadata(config, &prefix))
+                    .map_err(|e| DaemonError::Scene(e.to_string()))?;
+                (Some(r), Some(p))
+            }
+            None => (None, None),
+        };
 
         let io = {
             let stop = Arc::clone(&stop);
@@ -222,6 +235,7 @@ impl Daemon {
                 input: input_w,
                 hand: hand_w,
                 records: out_c,
+                recorder: recorder_in,
             };
             std::thread::Builder::new()
                 .name("vfd-io".into())
@@ -261,6 +275,7 @@ impl Daemon {
             prefix,
             rt_warnings,
             info,
+            recorder,
         })
     }
 
@@ -307,10 +322,12 @@ impl Daemon {
             .take()
             .and_then(|h| h.join().ok())
             .unwrap_or_default();
+        let record = self.recorder.take().map(Recorder::finish);
         RunOutcome {
             summary,
             io,
             compute_ns,
+            record,
         }
     }
 }
@@ -325,6 +342,21 @@ impl Drop for Daemon {
             let _ = h.join();
         }
     }
+}
+
+/// The run's settings and versions, as the recording's metadata.
+fn run_metadata(config: &DaemonConfig, prefix: &str) -> std::collections::BTreeMap<String, String> {
+    let mut m = std::collections::BTreeMap::new();
+    m.insert("vfd_version".into(), env!("CARGO_PKG_VERSION").into());
+    m.insert("scene".into(), config.scene.display().to_string());
+    m.insert("rate_hz".into(), config.rate_hz.to_string());
+    m.insert("mode".into(), format!("{:?}", config.mode));
+    m.insert("force_source".into(), format!("{:?}", config.force_source));
+    m.insert("qp_backend".into(), format!("{:?}", config.qp_backend));
+    m.insert("robot".into(), format!("{:?}", config.backend));
+    m.insert("seed".into(), config.seed.to_string());
+    m.insert("prefix".into(), prefix.to_owned());
+    m
 }
 
 /// The control thread: real-time set-up, then one cycle per period until stopped.

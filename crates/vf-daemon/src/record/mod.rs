@@ -1,0 +1,33 @@
+//! Recording every cycle to MCAP (issue "vf-daemon, part 2"; this is its first part:
+//! the raw cycle records and the scene file, written off the control thread).
+//!
+//! ```text
+//! control thread ─► Published { input: CycleInput, state: FixtureState, ... } ─► ring
+//! IO thread: publish ─► recorder ring (a copy; full: counted, never waits)
+//! recorder thread: MCAP writer (zstd chunks, index) ─► FILE.mcap
+//! ```
+//!
+//! Channels: `/vf/cycle`, schema `vf.RecordedCycle.v1`, message encoding
+//! `vf-repr-c-le`: the bytes of [`CycleInput`] followed by those of
+//! [`FixtureState`](crate::wire::FixtureState), little-endian, as their `#[repr(C)]`
+//! layouts (`docs/ipc.md` for the state; [`CycleInput`] below). Attachments: the scene
+//! file as given (`scene.toml`). Metadata `vfd`: the run's settings and versions.
+//!
+//! # Decisions
+//!
+//! * **Raw records for replay.** The cycle channel carries the exact bytes the
+//!   control thread produced, so that a replay can compare bit for bit; the Foxglove
+//!   channels (scene update, transforms, scalars) are derived views, added next.
+//! * **The IO thread copies, the control thread does not.** The control thread's work
+//!   is unchanged with recording on; the IO thread, not real-time, pushes a copy of
+//!   each record it publishes into the recorder's ring and never waits on it (a full
+//!   ring drops the record and counts it in the recorder's summary).
+//! * **Flushed every second.** The file is written through a buffer that is flushed at
+//!   least once a second and after every chunk, so that a killed daemon loses at most
+//!   the last second (the chunks before are complete and readable).
+
+mod cycle;
+mod writer;
+
+pub use cycle::{CYCLE_INPUT_VERSION, CycleInput, InputCode};
+pub use writer::{RECORDER_RING, RecordSummary, Recorder, RecorderError};

@@ -1,0 +1,214 @@
+//! [`Recorder`]: the recorder thread and its MCAP writer.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use mcap::records::MessageHeader;
+use mcap::{Attachment, Compression, WriteOptions, Writer};
+
+use crate::daemon::Published;
+use crate::rt::{Consumer, Producer, spsc_ring};
+use crate::wire::FixtureState;
+
+use super::cycle::CycleInput;
+
+/// Records the ring between the IO thread and the recorder holds (about 1 s at 1 kHz).
+pub const RECORDER_RING: usize = 1024;
+
+/// Chunk size of the file (bytes before compression): about 0.1 s of cycles at 1 kHz.
+const CHUNK_BYTES: u64 = 1 << 20;
+
+/// The cycle channel's topic.
+pub const CYCLE_TOPIC: &str = "/vf/cycle";
+
+/// A recording could not be set up or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// The file could not be created or written.
+    #[error("recording {path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// What the recorder wrote.
+#[derive(Clone, Debug, Default)]
+pub struct RecordSummary {
+    /// The file.
+    pub path: PathBuf,
+    /// Cycle records written.
+    pub cycles: u64,
+    /// Records the IO thread could not hand over (the recorder's ring was full).
+    pub dropped: u64,
+    /// The first write error, if any (the recording stops there; the run goes on).
+    pub error: Option<String>,
+    /// Bytes of the finished file.
+    pub bytes: u64,
+}
+
+/// The bytes of a `#[repr(C)]` record of plain fields without padding.
+fn bytes_of<T: Copy>(value: &T) -> &[u8] {
+    // SAFETY: `T` is one of this crate's `#[repr(C)]` records of integers and floats
+    // whose sizes are asserted to equal the sum of their fields (no padding bytes, so
+    // every byte is initialised); the slice covers exactly the value and lives as long
+    // as the borrow.
+    #[allow(unsafe_code)]
+    unsafe {
+        std::slice::from_raw_parts((value as *const T).cast::<u8>(), size_of::<T>())
+    }
+}
+
+/// A running recorder: its thread, its stop flag.
+pub struct Recorder {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<RecordSummary>>,
+}
+
+impl Recorder {
+    /// Creates `path`, writes the header, the scene file as an attachment and the
+    /// run's metadata, and starts the recorder thread; returns it and the producer
+    /// end the IO thread pushes records into.
+    pub fn start(
+        path: &Path,
+        scene_file: &Path,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(Self, Producer<Published>), RecorderError> {
+        let err = |e: &dyn std::fmt::Display| RecorderError::Io {
+            path: path.to_owned(),
+            message: e.to_string(),
+        };
+        let file = File::create(path).map_err(|e| err(&e))?;
+        let opts = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .chunk_size(Some(CHUNK_BYTES))
+            .profile("vfd");
+        let mut w = opts.create(BufWriter::new(file)).map_err(|e| err(&e))?;
+        let scene = std::fs::read(scene_file).map_err(|e| err(&e))?;
+        w.attach(&Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: "scene.toml".into(),
+            media_type: "application/toml".into(),
+            data: scene.into(),
+        })
+        .map_err(|e| err(&e))?;
+        w.write_metadata(&mcap::records::Metadata {
+            name: "vfd".into(),
+            metadata,
+        })
+        .map_err(|e| err(&e))?;
+        let schema = w
+            .add_schema(
+                "vf.RecordedCycle.v1",
+                "vf-repr-c-le",
+                b"CycleInput (256 bytes) then FixtureState (docs/ipc.md); little-endian #[repr(C)]",
+            )
+            .map_err(|e| err(&e))?;
+        let channel = w
+            .add_channel(schema, CYCLE_TOPIC, "vf-repr-c-le", &BTreeMap::new())
+            .map_err(|e| err(&e))?;
+        let (producer, consumer) = spsc_ring::<Published>(RECORDER_RING).map_err(|e| err(&e))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let out = path.to_owned();
+        let thread = std::thread::Builder::new()
+            .name("vfd-record".into())
+            .spawn(move || record_main(w, channel, consumer, &flag, out))
+            .map_err(|e| err(&e))?;
+        Ok((
+            Self {
+                stop,
+                thread: Some(thread),
+            },
+            producer,
+        ))
+    }
+
+    /// Writes what is left, finishes the file (summary and index) and returns what
+    /// was written. Call it after the IO thread has stopped pushing.
+    pub fn finish(mut self) -> RecordSummary {
+        self.stop.store(true, Ordering::Release);
+        self.thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn record_main(
+    mut w: Writer<BufWriter<File>>,
+    channel: u16,
+    mut records: Consumer<Published>,
+    stop: &AtomicBool,
+    path: PathBuf,
+) -> RecordSummary {
+    let mut summary = RecordSummary {
+        path: path.clone(),
+        ..RecordSummary::default()
+    };
+    let mut buf = Vec::with_capacity(size_of::<CycleInput>() + size_of::<FixtureState>());
+    let mut last_flush = Instant::now();
+    loop {
+        let stopping = stop.load(Ordering::Acquire);
+        let mut wrote = false;
+        while let Some(result) = records.pop_with(|r| {
+            buf.clear();
+            buf.extend_from_slice(bytes_of(&r.input));
+            buf.extend_from_slice(bytes_of(&r.state));
+            let header = MessageHeader {
+                channel_id: channel,
+                sequence: r.state.seq as u32,
+                log_time: r.state.time_ns,
+                publish_time: r.state.time_ns,
+            };
+            w.write_to_known_channel(&header, &buf)
+        }) {
+            wrote = true;
+            match result {
+                Ok(()) => summary.cycles += 1,
+                Err(e) => {
+                    summary.error.get_or_insert(e.to_string());
+                }
+            }
+        }
+        summary.dropped = records.dropped();
+        if last_flush.elapsed() >= Duration::from_secs(1) {
+            // Completes the open chunk and pushes it to the file: a killed daemon
+            // loses at most this last second.
+            if let Err(e) = w.flush() {
+                summary.error.get_or_insert(e.to_string());
+            }
+            last_flush = Instant::now();
+        }
+        if stopping {
+            break;
+        }
+        if !wrote {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    if let Err(e) = w.finish() {
+        summary.error.get_or_insert(e.to_string());
+    }
+    drop(w);
+    summary.bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+    summary
+}

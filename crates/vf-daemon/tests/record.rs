@@ -1,0 +1,93 @@
+//! Recording to MCAP: a short daemon run with `record` set, read back with the `mcap`
+//! crate: one `/vf/cycle` message per cycle the daemon ran, in order, each the bytes
+//! of a `CycleInput` and a `FixtureState` whose versions and sequence numbers are
+//! right; the scene file attached byte for byte; the run's metadata; an index.
+
+use std::path::PathBuf;
+
+use vf_daemon::daemon::{BackendKind, Daemon, DaemonConfig, Mode};
+use vf_daemon::record::{CYCLE_INPUT_VERSION, CycleInput};
+use vf_daemon::rt::RtSettings;
+use vf_daemon::wire::{FIXTURE_STATE_VERSION, FixtureState};
+use vf_testkit::data::bundled_scene;
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+}
+
+fn u64_at(b: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+}
+
+#[test]
+fn a_recorded_run_has_every_cycle_the_scene_and_an_index() {
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    let file: PathBuf =
+        std::env::temp_dir().join(format!("vfd-record-test-{}.mcap", std::process::id()));
+    let mut config = DaemonConfig::new(bundled_scene());
+    config.backend = BackendKind::Kinematic;
+    config.mode = Mode::Teleop;
+    config.rt = RtSettings::default();
+    config.prefix = Some(format!("vf/t{}-record/", std::process::id()));
+    config.duration_s = Some(1.5);
+    config.record = Some(file.clone());
+    let daemon = Daemon::start(&config).expect("daemon");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !daemon.finished() {
+        assert!(std::time::Instant::now() < deadline, "the run did not end");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let outcome = daemon.stop();
+    let rec = outcome.record.expect("a recording");
+    assert_eq!(rec.error, None);
+    assert_eq!(rec.dropped, 0);
+    assert_eq!(rec.cycles, outcome.summary.cycles, "every cycle recorded");
+
+    let bytes = std::fs::read(&file).expect("the file");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("a readable summary")
+        .expect("a summary section (the index)");
+    assert!(!summary.chunk_indexes.is_empty(), "chunked with an index");
+    let channel = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/vf/cycle")
+        .expect("the cycle channel");
+    let schema = channel.schema.as_ref().expect("a schema");
+    assert_eq!(schema.name, "vf.RecordedCycle.v1");
+    let attachment = summary
+        .attachment_indexes
+        .iter()
+        .find(|a| a.name == "scene.toml")
+        .expect("the scene attached");
+    let scene = mcap::read::attachment(&bytes, attachment).expect("attachment");
+    assert_eq!(
+        &scene.data[..],
+        &std::fs::read(bundled_scene()).expect("scene file")[..]
+    );
+    assert!(
+        summary.metadata_indexes.iter().any(|m| m.name == "vfd"),
+        "the run's metadata"
+    );
+
+    let input_len = size_of::<CycleInput>();
+    let state_len = size_of::<FixtureState>();
+    let mut seq = 0u64;
+    let mut n = 0u64;
+    for m in mcap::MessageStream::new(&bytes).expect("stream") {
+        let m = m.expect("message");
+        assert_eq!(m.channel.topic, "/vf/cycle");
+        assert_eq!(m.data.len(), input_len + state_len);
+        let (input, state) = m.data.split_at(input_len);
+        assert_eq!(u32_at(input, 0), CYCLE_INPUT_VERSION);
+        assert_eq!(u32_at(state, 0), FIXTURE_STATE_VERSION);
+        let input_seq = u64_at(input, 8);
+        let state_seq = u64_at(state, 8);
+        assert_eq!(input_seq, state_seq, "input and state of the same cycle");
+        assert!(state_seq > seq, "in order");
+        seq = state_seq;
+        n += 1;
+    }
+    assert_eq!(n, rec.cycles);
+    let _ = std::fs::remove_file(&file);
+}
