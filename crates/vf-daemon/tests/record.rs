@@ -91,3 +91,49 @@ fn a_recorded_run_has_every_cycle_the_scene_and_an_index() {
     assert_eq!(n, rec.cycles);
     let _ = std::fs::remove_file(&file);
 }
+
+/// `vfd run --record` killed with SIGKILL mid-run: the file has no summary, but every
+/// chunk before the last second reads back in order.
+#[test]
+fn a_recording_killed_with_sigkill_reads_back_to_its_last_complete_chunk() {
+    let file: PathBuf =
+        std::env::temp_dir().join(format!("vfd-record-kill-{}.mcap", std::process::id()));
+    let prefix = format!("vf/t{}-record-kill/", std::process::id());
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_vfd"))
+        .args([
+            "run",
+            "--robot",
+            "kinematic",
+            "--no-realtime",
+            "--duration",
+            "120",
+        ])
+        .args(["--prefix", &prefix, "--record"])
+        .arg(&file)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("vfd");
+    // About 3.5 s of cycles: three flushes at least.
+    std::thread::sleep(std::time::Duration::from_millis(3500));
+    let _ = child.kill(); // SIGKILL
+    let _ = child.wait();
+    let bytes = std::fs::read(&file).expect("the file");
+    let mut n = 0u64;
+    let mut seq = 0u64;
+    for m in mcap::MessageStream::new(&bytes).expect("the header") {
+        let Ok(m) = m else {
+            break; // the unfinished tail
+        };
+        let state = &m.data[size_of::<CycleInput>()..];
+        let s = u64_at(state, 8);
+        assert!(s > seq, "in order");
+        seq = s;
+        n += 1;
+    }
+    println!("{n} cycles read back after SIGKILL ({} bytes)", bytes.len());
+    // Cycles start about a second after launch (scene, BVH); of the rest at most the
+    // last second may be lost.
+    assert!(n >= 1000, "only {n} cycles read back");
+    let _ = std::fs::remove_file(&file);
+}

@@ -1,0 +1,70 @@
+"""A `vfd run --record` file read with the official `mcap` Python package: the cycle
+channel and its schema, one message per cycle in order with the documented sizes and
+versions, the scene file attached, the run's metadata."""
+
+import os
+import pathlib
+import struct
+import subprocess
+import tempfile
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+VFD = os.environ.get("VFD_BIN", str(REPO / "target" / "release" / "vfd"))
+
+CYCLE_INPUT_BYTES = 256
+FIXTURE_STATE_BYTES = 9152
+
+
+@pytest.fixture(scope="module")
+def recording():
+    if not os.path.exists(VFD):
+        pytest.skip(f"vfd not built at {VFD} (set VFD_BIN)")
+    mcap_reader = pytest.importorskip("mcap.reader")
+    out = pathlib.Path(tempfile.mkdtemp()) / "run.mcap"
+    prefix = f"vf/pyrec-{os.getpid()}/"
+    proc = subprocess.run(
+        [VFD, "run", "--robot", "kinematic", "--no-realtime", "--duration", "1.5",
+         "--prefix", prefix, "--record", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    line = next(l for l in proc.stdout.splitlines() if "recording:" in l)
+    cycles = int(line.split("recording:")[1].split()[0])
+    yield out, cycles, mcap_reader
+    out.unlink(missing_ok=True)
+
+
+def test_every_cycle_is_on_the_cycle_channel_in_order(recording):
+    path, cycles, mcap_reader = recording
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        seqs = []
+        for schema, channel, message in reader.iter_messages():
+            assert channel.topic == "/vf/cycle"
+            assert schema.name == "vf.RecordedCycle.v1"
+            assert channel.message_encoding == "vf-repr-c-le"
+            data = message.data
+            assert len(data) == CYCLE_INPUT_BYTES + FIXTURE_STATE_BYTES
+            version_in, = struct.unpack_from("<I", data, 0)
+            seq_in, = struct.unpack_from("<Q", data, 8)
+            version_state, = struct.unpack_from("<I", data, CYCLE_INPUT_BYTES)
+            seq_state, = struct.unpack_from("<Q", data, CYCLE_INPUT_BYTES + 8)
+            assert (version_in, version_state) == (1, 1)
+            assert seq_in == seq_state
+            seqs.append(seq_state)
+    assert len(seqs) == cycles
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_the_scene_and_the_runs_settings_are_in_the_file(recording):
+    path, _, mcap_reader = recording
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+        scene = (REPO / "assets" / "scenes" / "nasal_phantom.toml").read_bytes()
+        assert attachments["scene.toml"] == scene
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata["vfd"]["rate_hz"] == "1000"
+        assert metadata["vfd"]["robot"] == "Kinematic"
