@@ -137,3 +137,65 @@ fn a_recording_killed_with_sigkill_reads_back_to_its_last_complete_chunk() {
     assert!(n >= 1000, "only {n} cycles read back");
     let _ = std::fs::remove_file(&file);
 }
+
+/// `vfd export --csv`: one `cycles.csv` row per recorded cycle, the constraint rows
+/// match the recorded pair counts, the events start with the initial state.
+#[test]
+fn export_writes_one_csv_row_per_recorded_cycle() {
+    let file: PathBuf =
+        std::env::temp_dir().join(format!("vfd-record-export-{}.mcap", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("vfd-export-{}", std::process::id()));
+    let prefix = format!("vf/t{}-record-export/", std::process::id());
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_vfd"))
+        .args([
+            "run",
+            "--robot",
+            "kinematic",
+            "--no-realtime",
+            "--duration",
+            "1",
+        ])
+        .args(["--prefix", &prefix, "--record"])
+        .arg(&file)
+        .output()
+        .expect("vfd run");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let export = std::process::Command::new(env!("CARGO_BIN_EXE_vfd"))
+        .arg("export")
+        .arg(&file)
+        .arg("--csv")
+        .arg(&dir)
+        .output()
+        .expect("vfd export");
+    assert!(
+        export.status.success(),
+        "{}",
+        String::from_utf8_lossy(&export.stderr)
+    );
+    let (cycles, complete) = vf_daemon::record::read_cycles(&file).expect("read");
+    assert!(complete);
+    let rows = |name: &str| {
+        std::fs::read_to_string(dir.join(name))
+            .expect("csv")
+            .lines()
+            .count()
+            - 1
+    };
+    assert_eq!(rows("cycles.csv"), cycles.len());
+    let pairs: usize = cycles.iter().map(|(_, s)| s.pair_count as usize).sum();
+    assert_eq!(rows("constraints.csv"), pairs);
+    let events = std::fs::read_to_string(dir.join("events.csv")).expect("events");
+    assert!(
+        events
+            .lines()
+            .nth(1)
+            .is_some_and(|l| l.contains(",enabled,false")),
+        "{events}"
+    );
+    let _ = std::fs::remove_file(&file);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -11,6 +11,7 @@
 //! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
 //!         [--seed N] [--prefix P] [--time-limit S]
 //! vfd check [scene.toml] [--seed N]
+//! vfd export FILE.mcap --csv DIR
 //! ```
 //!
 //! The scene defaults to the bundled nasal phantom. `run` prints a live status line
@@ -177,7 +178,7 @@ fn parse_operator(args: &[String]) -> Result<OperatorConfig, Usage> {
     Ok(c)
 }
 
-const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] (see the crate docs or docs/daemon.md)";
+const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] | vfd export FILE.mcap --csv DIR (see docs/daemon.md)";
 
 fn main() -> ExitCode {
     // iceoryx2 warns once per process that it found no config file and uses its
@@ -192,6 +193,7 @@ fn main() -> ExitCode {
         "run" => parse_run(rest).map(cmd_run),
         "operator" => parse_operator(rest).map(cmd_operator),
         "check" => parse_check(rest).map(|(scene, seed)| cmd_check(scene, seed)),
+        "export" => parse_export(rest).map(|(file, dir)| cmd_export(&file, &dir)),
         "--help" | "-h" | "help" => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;
@@ -203,6 +205,49 @@ fn main() -> ExitCode {
         Err(Usage(message)) => {
             eprintln!("vfd: {message}\n{USAGE}");
             ExitCode::from(2)
+        }
+    }
+}
+
+fn parse_export(args: &[String]) -> Result<(PathBuf, PathBuf), Usage> {
+    let mut file = None;
+    let mut dir = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--csv" => dir = Some(PathBuf::from(value(&mut it, a)?)),
+            s if s.starts_with("--") => return Err(Usage(format!("unknown option {s}"))),
+            s => file = Some(PathBuf::from(s)),
+        }
+    }
+    match (file, dir) {
+        (Some(f), Some(d)) => Ok((f, d)),
+        _ => Err(Usage("export needs FILE.mcap and --csv DIR".into())),
+    }
+}
+
+/// `vfd export FILE.mcap --csv DIR`.
+fn cmd_export(file: &std::path::Path, dir: &std::path::Path) -> ExitCode {
+    match vf_daemon::record::export_csv(file, dir) {
+        Ok(n) => {
+            println!(
+                "{}: {} cycles, {} constraint rows, {} events{} -> {}",
+                file.display(),
+                n.cycles,
+                n.constraints,
+                n.events,
+                if n.complete {
+                    ""
+                } else {
+                    " (an unfinished recording: read to its last complete chunk)"
+                },
+                dir.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("vfd export: {e}");
+            ExitCode::FAILURE
         }
     }
 }

@@ -1,5 +1,6 @@
 //! Recording every cycle to MCAP (issue "vf-daemon, part 2"; this is its first part:
-//! the raw cycle records and the scene file, written off the control thread).
+//! the raw cycle records and the scene file, written off the control thread, and
+//! `vfd export --csv`).
 //!
 //! ```text
 //! control thread ─► Published { input: CycleInput, state: FixtureState, ... } ─► ring
@@ -27,7 +28,9 @@
 //!   the last second (the chunks before are complete and readable).
 
 mod cycle;
+mod export;
 mod writer;
 
 pub use cycle::{CYCLE_INPUT_VERSION, CycleInput, InputCode};
-pub use writer::{RECORDER_RING, RecordSummary, Recorder, RecorderError};
+pub use export::{ExportCounts, ExportError, export_csv, read_cycles};
+pub use writer::{CYCLE_TOPIC, RECORDER_RING, RecordSummary, Recorder, RecorderError};

@@ -1,0 +1,286 @@
+//! Reading recordings back: the raw cycle records of a `vfd run --record` file
+//! ([`read_cycles`]) and `vfd export --csv` ([`export_csv`]): one CSV file per channel
+//! group, for pandas and spreadsheets.
+//!
+//! * `cycles.csv`: one row per cycle: seq, time, operating state, mode, safety,
+//!   limiter, hold reason, attempt, solver, iterations, tip error, path progress,
+//!   smallest clearance, pair count, step and solve time, cycle compute and lateness,
+//!   the input code and vector, and every joint's measured value, setpoint and `dq`.
+//! * `constraints.csv`: one row per contact pair per cycle: seq, index, mesh, capsule,
+//!   sub-segment, triangle, active, clearance, slack, the tool-axis and surface points
+//!   and the normal (robot frame, m).
+//! * `events.csv`: one row per change of the clients' intent (enabled, mode, gains)
+//!   and of the operating state and the daemon's safety code.
+//!
+//! Codes are written by name (`Enabled`, `CommandTimeout`, ...), lengths in metres,
+//! times in nanoseconds, as in the wire records.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::wire::{
+    FixtureState, HoldCode, LimiterCode, ModeCode, OperatingStateCode, SafetyCode, SolverCode,
+};
+
+use super::cycle::CycleInput;
+use super::writer::CYCLE_TOPIC;
+
+/// A recording could not be read or exported.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The file could not be read or written.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// The file is not a recording of this version.
+    #[error("{path}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// A plain `#[repr(C)]` record from its bytes (any bit pattern is a valid value of
+/// its integer and float fields).
+fn from_bytes<T: Copy>(bytes: &[u8], zero: T) -> T {
+    let mut out = zero;
+    let n = size_of::<T>().min(bytes.len());
+    // SAFETY: `T` is one of this crate's `#[repr(C)]` records of integers and floats
+    // (no padding, no references, every bit pattern valid); at most `size_of::<T>()`
+    // bytes are copied into it from a slice at least that long.
+    #[allow(unsafe_code)]
+    unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), (&raw mut out).cast::<u8>(), n);
+    }
+    out
+}
+
+/// Every cycle record of the file, in order, and whether the file was complete (a
+/// file from a killed daemon has no summary; its records up to the last complete
+/// chunk are returned).
+pub fn read_cycles(path: &Path) -> Result<(Vec<(CycleInput, FixtureState)>, bool), ExportError> {
+    let io = |e: &dyn std::fmt::Display| ExportError::Io {
+        path: path.to_owned(),
+        message: e.to_string(),
+    };
+    let format = |message: String| ExportError::Format {
+        path: path.to_owned(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| io(&e))?;
+    let complete = matches!(mcap::Summary::read(&bytes), Ok(Some(_)));
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| format(e.to_string()))?;
+    let want = size_of::<CycleInput>() + size_of::<FixtureState>();
+    let mut out = Vec::new();
+    for m in stream {
+        let Ok(m) = m else {
+            break; // the unfinished tail of a killed run
+        };
+        if m.channel.topic != CYCLE_TOPIC {
+            continue;
+        }
+        if m.data.len() != want {
+            return Err(format(format!(
+                "a {CYCLE_TOPIC} message of {} bytes, expected {want}",
+                m.data.len()
+            )));
+        }
+        let (a, b) = m.data.split_at(size_of::<CycleInput>());
+        let input = from_bytes(a, CycleInput::zeroed());
+        let state = from_bytes(b, FixtureState::zeroed());
+        if input.version != super::CYCLE_INPUT_VERSION
+            || state.version != crate::wire::FIXTURE_STATE_VERSION
+        {
+            return Err(format(format!(
+                "record versions {} / {}, this vfd reads {} / {}",
+                input.version,
+                state.version,
+                super::CYCLE_INPUT_VERSION,
+                crate::wire::FIXTURE_STATE_VERSION
+            )));
+        }
+        out.push((input, state));
+    }
+    Ok((out, complete))
+}
+
+/// Rows written by [`export_csv`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ExportCounts {
+    /// Rows of `cycles.csv`.
+    pub cycles: usize,
+    /// Rows of `constraints.csv`.
+    pub constraints: usize,
+    /// Rows of `events.csv`.
+    pub events: usize,
+    /// The recording was complete (not cut by a killed daemon).
+    pub complete: bool,
+}
+
+fn name<T: Copy>(
+    code: u32,
+    from: fn(u32) -> Result<T, crate::wire::UnknownCode>,
+    n: fn(T) -> &'static str,
+) -> String {
+    from(code).map_or_else(|_| format!("unknown({code})"), |c| n(c).to_owned())
+}
+
+/// Writes `cycles.csv`, `constraints.csv` and `events.csv` of the recording into `dir`
+/// (created if needed).
+pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportError> {
+    let (cycles, complete) = read_cycles(recording)?;
+    std::fs::create_dir_all(dir).map_err(|e| ExportError::Io {
+        path: dir.to_owned(),
+        message: e.to_string(),
+    })?;
+    let dof = cycles.first().map_or(0, |(_, s)| s.dof as usize);
+    let mut c = String::new();
+    let mut k = String::new();
+    let mut e = String::new();
+    c.push_str("seq,time_ns,operating_state,mode,safety,limiter,hold,attempt,solver,iterations,tip_error_m,progress,min_clearance_m,pairs,step_time_ns,solve_time_ns,compute_ns,lateness_ns,input_code,input_x,input_y,input_z");
+    for j in 0..dof {
+        let _ = write!(c, ",q{j},setpoint{j},dq{j}");
+    }
+    c.push('\n');
+    k.push_str("seq,index,mesh,capsule,sub_segment,triangle,active,clearance_m,slack_m,axis_x,axis_y,axis_z,surface_x,surface_y,surface_z,normal_x,normal_y,normal_z\n");
+    e.push_str("seq,time_ns,what,value\n");
+    let mut constraints = 0;
+    let mut events = 0;
+    let mut last: Option<(u32, u32, u64, u64, u32, u32)> = None;
+    for (input, s) in &cycles {
+        let clearance = s
+            .contacts()
+            .iter()
+            .map(|p| p.clearance_m)
+            .fold(f64::INFINITY, f64::min);
+        let _ = write!(
+            c,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.seq,
+            s.time_ns,
+            name(
+                s.operating_state,
+                OperatingStateCode::from_code,
+                OperatingStateCode::name
+            ),
+            name(s.mode, ModeCode::from_code, ModeCode::name),
+            name(s.safety, SafetyCode::from_code, SafetyCode::name),
+            name(s.limiter.code, LimiterCode::from_code, LimiterCode::name),
+            name(s.hold.code, HoldCode::from_code, HoldCode::name),
+            s.attempt,
+            name(s.solver, SolverCode::from_code, SolverCode::name),
+            s.iterations,
+            s.tip_error_m,
+            s.path.progress,
+            clearance,
+            s.pair_count,
+            s.step_time_ns,
+            s.solve_time_ns,
+            s.timing.compute_ns,
+            s.timing.lateness_ns,
+            input.input_code,
+            input.input[0],
+            input.input[1],
+            input.input[2],
+        );
+        for j in 0..dof {
+            let _ = write!(c, ",{},{},{}", s.q_measured[j], s.q_setpoint[j], s.dq[j]);
+        }
+        c.push('\n');
+        for (i, p) in s.contacts().iter().enumerate() {
+            let _ = writeln!(
+                k,
+                "{},{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                s.seq,
+                p.mesh,
+                p.capsule,
+                p.sub_segment,
+                p.triangle,
+                p.active,
+                p.clearance_m,
+                p.slack_m,
+                p.p_axis_robot_m[0],
+                p.p_axis_robot_m[1],
+                p.p_axis_robot_m[2],
+                p.p_surface_robot_m[0],
+                p.p_surface_robot_m[1],
+                p.p_surface_robot_m[2],
+                p.normal_robot[0],
+                p.normal_robot[1],
+                p.normal_robot[2],
+            );
+            constraints += 1;
+        }
+        let now = (
+            input.enabled,
+            input.mode,
+            input.enable_epoch,
+            input.gains_epoch,
+            s.operating_state,
+            s.safety,
+        );
+        let before = last.unwrap_or((u32::MAX, u32::MAX, u64::MAX, u64::MAX, u32::MAX, u32::MAX));
+        let mut event = |what: &str, value: String| {
+            let _ = writeln!(e, "{},{},{what},{value}", s.seq, s.time_ns);
+            events += 1;
+        };
+        if now.0 != before.0 || now.2 != before.2 {
+            event("enabled", (input.enabled != 0).to_string());
+        }
+        if now.1 != before.1 {
+            event(
+                "mode",
+                name(input.mode, ModeCode::from_code, ModeCode::name),
+            );
+        }
+        if now.3 != before.3 {
+            event(
+                "gains",
+                format!("{} {} {}", input.gains[0], input.gains[1], input.gains[2]),
+            );
+        }
+        if now.4 != before.4 {
+            event(
+                "operating_state",
+                name(
+                    s.operating_state,
+                    OperatingStateCode::from_code,
+                    OperatingStateCode::name,
+                ),
+            );
+        }
+        if now.5 != before.5 {
+            event(
+                "safety",
+                name(s.safety, SafetyCode::from_code, SafetyCode::name),
+            );
+        }
+        last = Some(now);
+    }
+    for (file, text) in [
+        ("cycles.csv", &c),
+        ("constraints.csv", &k),
+        ("events.csv", &e),
+    ] {
+        let path = dir.join(file);
+        std::fs::File::create(&path)
+            .and_then(|mut f| f.write_all(text.as_bytes()))
+            .map_err(|err| ExportError::Io {
+                path: path.clone(),
+                message: err.to_string(),
+            })?;
+    }
+    Ok(ExportCounts {
+        cycles: cycles.len(),
+        constraints,
+        events,
+        complete,
+    })
+}
