@@ -6,7 +6,7 @@
 //!         [--command-timeout S] [--lease-timeout S] [--measurement-timeout S]
 //!         [--max-force N] [--max-deflection D] [--priority 1..99] [--cpu N]
 //!         [--lock-memory] [--no-realtime] [--seed N] [--duration S] [--measure]
-//!         [--record FILE.mcap]
+//!         [--record FILE.mcap] [--busy-wait]
 //!         [--with-operator [--subject N] [--operator-time-limit S]]
 //! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
 //!         [--seed N] [--prefix P] [--time-limit S]
@@ -119,6 +119,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--cpu" => c.rt.cpu = Some(number(value(&mut it, a)?, a)?),
             "--lock-memory" => c.rt.lock_memory = true,
             "--no-realtime" => c.rt = RtSettings::default(),
+            "--busy-wait" => c.busy_wait = true,
             "--seed" => c.seed = number(value(&mut it, a)?, a)?,
             "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
             "--measure" => measure = true,

@@ -81,6 +81,10 @@ pub struct DaemonConfig {
     pub measure_cycles: usize,
     /// Record every cycle to this MCAP file (`None`: no recording).
     pub record: Option<PathBuf>,
+    /// The control thread spins between cycles instead of sleeping (its CPU never
+    /// idles): for a CPU of its own, where an idle CPU would lose its caches (on a
+    /// virtual machine above all). Default off.
+    pub busy_wait: bool,
 }
 
 impl DaemonConfig {
@@ -104,6 +108,7 @@ impl DaemonConfig {
             duration_s: None,
             measure_cycles: 0,
             record: None,
+            busy_wait: false,
         }
     }
 

@@ -253,7 +253,17 @@ impl Daemon {
         };
         let thread = ControlThread::new(cycle, control, backend, ports, config, Arc::clone(&stop));
         let (warn_tx, warn_rx) = mpsc::channel::<Vec<String>>();
-        let rt = config.rt;
+        let mut rt = config.rt;
+        let busy = config.busy_wait;
+        if busy && rt.priority.is_some() && rt_throttled() {
+            // A spinning SCHED_FIFO thread would be stopped by the kernel's RT
+            // throttling for the rest of every throttling period (50 ms a second by
+            // default): busy waiting then runs at the normal priority.
+            rt.priority = None;
+            early_warnings.push(
+                "--busy-wait: SCHED_FIFO not asked for, since the kernel's RT throttling (kernel.sched_rt_runtime_us) would stop a spinning FIFO thread for part of every second; set it to -1 to have both".to_owned(),
+            );
+        }
         let period_ns = config.period_ns();
         let duration_cycles = config
             .duration_s
@@ -262,7 +272,9 @@ impl Daemon {
             let done = Arc::clone(&control_done);
             std::thread::Builder::new()
                 .name("vfd-control".into())
-                .spawn(move || control_main(thread, rt, period_ns, duration_cycles, warn_tx, &done))
+                .spawn(move || {
+                    control_main(thread, rt, period_ns, duration_cycles, busy, warn_tx, &done)
+                })
                 .map_err(|_| DaemonError::Thread("control"))?
         };
         let mut rt_warnings = early_warnings;
@@ -344,6 +356,13 @@ impl Drop for Daemon {
     }
 }
 
+/// Whether the kernel limits real-time threads' share of a CPU
+/// (`kernel.sched_rt_runtime_us` not -1).
+fn rt_throttled() -> bool {
+    std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
+        .map_or(true, |s| s.trim() != "-1")
+}
+
 /// The run's settings and versions, as the recording's metadata.
 fn run_metadata(config: &DaemonConfig, prefix: &str) -> std::collections::BTreeMap<String, String> {
     let mut m = std::collections::BTreeMap::new();
@@ -365,6 +384,7 @@ fn control_main(
     rt: crate::rt::RtSettings,
     period_ns: u64,
     duration_cycles: Option<u64>,
+    busy_wait: bool,
     warnings: mpsc::Sender<Vec<String>>,
     done: &AtomicBool,
 ) -> (Summary, Vec<u32>) {
@@ -380,7 +400,11 @@ fn control_main(
     };
     let mut cycles = 0u64;
     while !thread.stopping() && duration_cycles.is_none_or(|n| cycles < n) {
-        let tick = timer.wait();
+        let tick = if busy_wait {
+            timer.wait_busy()
+        } else {
+            timer.wait()
+        };
         thread.run_cycle(&tick);
         cycles += 1;
     }

@@ -185,6 +185,18 @@ impl PeriodicTimer {
     /// Deadlines already past are skipped and counted in [`Tick::missed`]. Never
     /// allocates.
     pub fn wait(&mut self) -> Tick {
+        self.wait_with(false)
+    }
+
+    /// [`PeriodicTimer::wait`], spinning on the clock instead of sleeping (the CPU
+    /// never idles). For a control thread on a CPU of its own: an idle CPU (a virtual
+    /// machine's vCPU above all) loses its caches and takes longer to wake, which a
+    /// busy wait avoids at the price of that CPU's time.
+    pub fn wait_busy(&mut self) -> Tick {
+        self.wait_with(true)
+    }
+
+    fn wait_with(&mut self, busy: bool) -> Tick {
         let now = now_ns();
         let mut index = self.next_index;
         let mut deadline_ns = self.deadline_of(index);
@@ -196,7 +208,17 @@ impl PeriodicTimer {
             index = first;
             deadline_ns = self.deadline_of(index);
         }
-        let woke_ns = sleep_until(deadline_ns);
+        let woke_ns = if busy {
+            loop {
+                let t = now_ns();
+                if t >= deadline_ns {
+                    break t;
+                }
+                std::hint::spin_loop();
+            }
+        } else {
+            sleep_until(deadline_ns)
+        };
         self.next_index = index + 1;
         Tick {
             index,
@@ -211,6 +233,19 @@ impl PeriodicTimer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_busy_wait_keeps_the_same_deadlines_as_sleeping() {
+        let mut t = PeriodicTimer::new(1_000_000).expect("1 ms");
+        let mut last = 0;
+        for _ in 0..50 {
+            let tick = t.wait_busy();
+            assert!(tick.index > last);
+            assert_eq!(tick.deadline_ns, t.start_ns() + tick.index * t.period_ns());
+            assert!(tick.woke_ns >= tick.deadline_ns);
+            last = tick.index;
+        }
+    }
 
     #[test]
     fn periods_out_of_range_are_refused() {
