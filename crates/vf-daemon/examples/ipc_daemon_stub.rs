@@ -1,7 +1,8 @@
 //! A stand-in daemon for trying clients (Rust, Python, C) against the real services:
 //! it opens the ports of a prefix, publishes a synthetic cycle every millisecond
-//! (joint 0 ramps with the cycle index), serves `control` with a minimal lease policy
-//! (the first client to enable holds the lease; `Ping` and `Disable` always served),
+//! (joint 0 ramps with the cycle index), serves `control` with the daemon's own policy
+//! (`vf_daemon::daemon::Session`: the first client to enable holds the lease, `Ping`
+//! and `Disable` always served, forces on `servo_cf` in hands-on mode),
 //! counts the commands it receives, and stops after the given time.
 //!
 //! `cargo run --release -p vf-daemon --example ipc_daemon_stub -- [PREFIX] [SECONDS]`
@@ -10,6 +11,7 @@
 
 use std::time::{Duration, Instant};
 
+use vf_daemon::daemon::{ForceSource, Mode, Session, SessionLimits, mode_code};
 use vf_daemon::ipc::{DaemonOptions, DaemonPorts, monotonic_ns};
 use vf_daemon::wire::*;
 
@@ -23,17 +25,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut ports = DaemonPorts::open(&prefix, &DaemonOptions::default())?;
     println!("READY boot_id={:x}", ports.boot_id());
 
-    let (mut lease, mut op_state, mut mode, mut path) = (0u64, 0u32, 0u32, 0u32);
+    let limits = SessionLimits {
+        lease_timeout_ns: 1_000_000_000,
+        max_force_n: 20.0,
+        max_deflection: 1.0,
+        force_source: ForceSource::ServoCf,
+    };
+    let mut session = Session::new(limits, Mode::HandsOn, 0.002, 0.005, 0.0);
     let (mut forces, mut velocities, mut hands) = (0u64, 0u64, 0u64);
     let mut last_force = ForceCommand::zeroed();
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     let mut seq = 0u64;
     while Instant::now() < end {
         let t = monotonic_ns();
+        let intent = *session.intent();
+        let op_state = if intent.enabled {
+            OperatingStateCode::Enabled.code()
+        } else {
+            OperatingStateCode::Disabled.code()
+        };
+        session.observe_operating_state(if intent.enabled {
+            OperatingStateCode::Enabled
+        } else {
+            OperatingStateCode::Disabled
+        });
         let mut s = FixtureState::zeroed();
         (s.seq, s.time_ns, s.dof) = (seq, t, 7);
-        (s.operating_state, s.mode, s.path_index) = (op_state, mode, path);
-        s.commands.lease_holder = lease;
+        (s.operating_state, s.mode, s.path_index) = (op_state, mode_code(intent.mode).code(), 0);
+        s.commands = intent.commands;
         s.q_measured[0] = seq as f64 * 1e-3;
         s.timing.period_ns = 1_000_000;
         let mut js = JointState::zeroed();
@@ -51,51 +70,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         });
         velocities += ports.drain_velocity(&mut |_| {}) as u64;
         hands += ports.drain_hand_force(&mut |_| {}) as u64;
-        ports.poll_requests(&mut |r| {
-            let held_by_other = lease != 0 && lease != r.client_id;
-            let mut resp = match r.kind() {
-                _ if r.version != REQUEST_VERSION => {
-                    let mut x = Response::reject(r, RejectReason::WrongVersion);
-                    x.detail_u64 = u64::from(REQUEST_VERSION);
-                    x
-                }
-                Err(_) => {
-                    let mut x = Response::reject(r, RejectReason::UnknownKind);
-                    x.detail_u64 = u64::from(r.kind);
-                    x
-                }
-                Ok(RequestKind::Ping) => Response::accept(r),
-                Ok(RequestKind::Disable) => {
-                    if lease == r.client_id {
-                        lease = 0;
-                    }
-                    op_state = OperatingStateCode::Disabled.code();
-                    Response::accept(r)
-                }
-                Ok(_) if held_by_other => {
-                    let mut x = Response::reject(r, RejectReason::LeaseHeld);
-                    x.detail_u64 = lease;
-                    x
-                }
-                Ok(RequestKind::Enable) => {
-                    lease = r.client_id;
-                    op_state = OperatingStateCode::Enabled.code();
-                    Response::accept(r)
-                }
-                Ok(RequestKind::SetMode) => {
-                    mode = r.mode;
-                    Response::accept(r)
-                }
-                Ok(RequestKind::SetPath) => {
-                    path = r.path_index;
-                    Response::accept(r)
-                }
-                Ok(RequestKind::SetGains) => Response::accept(r),
-            };
-            (resp.lease_holder, resp.operating_state) = (lease, op_state);
-            (resp.mode, resp.path_index, resp.time_ns) = (mode, path, monotonic_ns());
-            resp
-        })?;
+        // The daemon's own request policy (lease, modes, gains, FAULT), not a copy.
+        ports.poll_requests(&mut |r| session.on_request(r, monotonic_ns()))?;
+        session.tick(monotonic_ns());
         seq += 1;
         std::thread::sleep(Duration::from_millis(1));
     }
