@@ -13,7 +13,7 @@ import pytest
 REPO = pathlib.Path(__file__).resolve().parents[2]
 VFD = os.environ.get("VFD_BIN", str(REPO / "target" / "release" / "vfd"))
 
-CYCLE_INPUT_BYTES = 256
+CYCLE_INPUT_BYTES = 272
 FIXTURE_STATE_BYTES = 9152
 
 
@@ -51,8 +51,10 @@ def test_every_cycle_is_on_the_cycle_channel_in_order(recording):
             seq_in, = struct.unpack_from("<Q", data, 8)
             version_state, = struct.unpack_from("<I", data, CYCLE_INPUT_BYTES)
             seq_state, = struct.unpack_from("<Q", data, CYCLE_INPUT_BYTES + 8)
-            assert (version_in, version_state) == (1, 1)
+            assert (version_in, version_state) == (2, 1)
             assert seq_in == seq_state
+            cycle, = struct.unpack_from("<Q", data, 256)
+            assert cycle == len(seqs), "the loop's own count, no record lost"
             seqs.append(seq_state)
     assert len(seqs) == cycles
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
@@ -67,4 +69,11 @@ def test_the_scene_and_the_runs_settings_are_in_the_file(recording):
         assert attachments["scene.toml"] == scene
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         assert metadata["vfd"]["rate_hz"] == "1000"
-        assert metadata["vfd"]["robot"] == "Kinematic"
+        assert metadata["vfd"]["robot"] == "kinematic"
+        # Every file the scene references, byte for byte, for a replay without them.
+        assets = REPO / "assets"
+        for name, rel in [("scene/robot.urdf", "robots/steady_hand_rcm.urdf"),
+                          ("scene/anatomy[0].file", "anatomy/nasal_phantom.stl"),
+                          ("scene/path.file", "anatomy/nasal_phantom_path.csv")]:
+            assert attachments[name] == (assets / rel).read_bytes(), name
+        assert len(metadata["vfd.scene"]["t_robot_ct_bits"].split(",")) == 7

@@ -12,6 +12,7 @@
 //!         [--seed N] [--prefix P] [--time-limit S]
 //! vfd check [scene.toml] [--seed N]
 //! vfd export FILE.mcap --csv DIR
+//! vfd replay FILE.mcap [--speed X] [--stop-at-first]
 //! ```
 //!
 //! The scene defaults to the bundled nasal phantom. `run` prints a live status line
@@ -179,7 +180,7 @@ fn parse_operator(args: &[String]) -> Result<OperatorConfig, Usage> {
     Ok(c)
 }
 
-const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] | vfd export FILE.mcap --csv DIR (see docs/daemon.md)";
+const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] | vfd export FILE.mcap --csv DIR | vfd replay FILE.mcap [--speed X] (see docs/daemon.md)";
 
 fn main() -> ExitCode {
     // iceoryx2 warns once per process that it found no config file and uses its
@@ -195,6 +196,7 @@ fn main() -> ExitCode {
         "operator" => parse_operator(rest).map(cmd_operator),
         "check" => parse_check(rest).map(|(scene, seed)| cmd_check(scene, seed)),
         "export" => parse_export(rest).map(|(file, dir)| cmd_export(&file, &dir)),
+        "replay" => parse_replay(rest).map(|a| cmd_replay(&a)),
         "--help" | "-h" | "help" => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;
@@ -206,6 +208,104 @@ fn main() -> ExitCode {
         Err(Usage(message)) => {
             eprintln!("vfd: {message}\n{USAGE}");
             ExitCode::from(2)
+        }
+    }
+}
+
+/// `vfd replay`'s options.
+struct ReplayArgs {
+    file: PathBuf,
+    options: vf_daemon::replay::ReplayOptions,
+}
+
+fn parse_replay(args: &[String]) -> Result<ReplayArgs, Usage> {
+    let mut file = None;
+    let mut options = vf_daemon::replay::ReplayOptions::default();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--speed" => {
+                let v: f64 = number(value(&mut it, a)?, a)?;
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(Usage(format!("--speed: a positive factor, not {v}")));
+                }
+                options.speed = Some(v);
+            }
+            "--stop-at-first" => options.stop_at_first = true,
+            s if s.starts_with("--") => return Err(Usage(format!("unknown option {s}"))),
+            s => file = Some(PathBuf::from(s)),
+        }
+    }
+    let file = file.ok_or_else(|| Usage("replay needs FILE.mcap".into()))?;
+    Ok(ReplayArgs { file, options })
+}
+
+/// `vfd replay FILE.mcap`: exit 0 when every cycle is bit-identical, 1 when one
+/// differs (the first is named), 3 when the file cannot be replayed.
+fn cmd_replay(args: &ReplayArgs) -> ExitCode {
+    use vf_daemon::replay::{Recording, replay};
+    let recording = match Recording::open(&args.file) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("vfd replay: {e}");
+            return ExitCode::from(3);
+        }
+    };
+    println!(
+        "{}: {} cycles, {:.1} s recorded at {} Hz ({} backend, {} robot, vfd {}){}",
+        args.file.display(),
+        recording.cycles.len(),
+        recording.duration_s(),
+        recording.run.rate_hz,
+        recording
+            .run_metadata
+            .get("qp_backend")
+            .map_or("?", String::as_str),
+        recording
+            .run_metadata
+            .get("robot")
+            .map_or("?", String::as_str),
+        recording.run.vfd_version,
+        if recording.complete {
+            ""
+        } else {
+            " (unfinished: read to its last complete chunk)"
+        }
+    );
+    let report = match replay(&recording, &args.options, |_| {}) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("vfd replay: {e}");
+            return ExitCode::from(3);
+        }
+    };
+    println!(
+        "replayed {} of {} cycles in {:.2} s ({:.0}x real time; scene and controller rebuilt in {:.2} s)",
+        report.cycles,
+        report.recorded,
+        report.replay_s,
+        report.speed(),
+        report.setup_s
+    );
+    match &report.first {
+        None => {
+            println!("bit-identical: every compared field of every cycle");
+            ExitCode::SUCCESS
+        }
+        Some(d) => {
+            println!(
+                "DIFFERENT: {} of {} cycles; the first is cycle {} (record {}, seq {}, t = {} ns): field {}: recorded {}, replayed {}",
+                report.differing_cycles,
+                report.cycles,
+                d.cycle,
+                d.index,
+                d.seq,
+                d.time_ns,
+                d.field.field,
+                d.field.recorded,
+                d.field.replayed
+            );
+            ExitCode::from(1)
         }
     }
 }

@@ -13,6 +13,71 @@ pub enum DaemonBackend {
     Sim(SimBackend),
     /// The ideal robot.
     Kinematic(Kinematic),
+    /// A recording's measurements, one per cycle (`vfd replay`).
+    Replay(ReplayBackend),
+}
+
+/// The robot of a replay: it returns the measurement it was loaded with for the cycle
+/// and accepts (or, as recorded, refuses) the setpoint.
+#[derive(Clone, Copy, Debug)]
+pub struct ReplayBackend {
+    dof: usize,
+    measurement: Option<MeasuredState>,
+    refuse_write: bool,
+    time_s: f64,
+    last_setpoint: JointVector,
+}
+
+impl ReplayBackend {
+    /// A replay robot of `dof` joints.
+    pub fn new(dof: usize) -> Self {
+        Self {
+            dof,
+            measurement: None,
+            refuse_write: false,
+            time_s: 0.0,
+            last_setpoint: JointVector::zeros(),
+        }
+    }
+
+    /// Loads the next cycle: its measurement (`None`: the read failed), whether the
+    /// setpoint write failed, and the backend clock the cycle saw (s).
+    pub fn load(&mut self, measurement: Option<MeasuredState>, refuse_write: bool, time_s: f64) {
+        self.measurement = measurement;
+        self.refuse_write = refuse_write;
+        self.time_s = time_s;
+    }
+
+    /// The newest setpoint written (URDF units).
+    pub fn last_setpoint(&self) -> &JointVector {
+        &self.last_setpoint
+    }
+}
+
+impl RobotBackend for ReplayBackend {
+    fn dof(&self) -> usize {
+        self.dof
+    }
+
+    fn read(&mut self) -> Result<MeasuredState, BackendFault> {
+        self.measurement.ok_or(BackendFault::Stopped)
+    }
+
+    fn write_setpoint(&mut self, q: &JointVector) -> Result<(), BackendFault> {
+        if self.refuse_write {
+            return Err(BackendFault::Stopped);
+        }
+        self.last_setpoint = *q;
+        Ok(())
+    }
+
+    fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    fn fault(&self) -> Option<BackendFault> {
+        None
+    }
 }
 
 impl DaemonBackend {
@@ -31,6 +96,7 @@ impl DaemonBackend {
                 freehand_pose: None,
             }),
             Self::Kinematic(k) => k.set_force_tool_n(Some(r_robot_tool.inverse() * force_robot_n)),
+            Self::Replay(_) => {}
         }
     }
 
@@ -38,7 +104,7 @@ impl DaemonBackend {
     pub fn sim_truth(&self) -> Option<SimTruth> {
         match self {
             Self::Sim(s) => Some(s.truth()),
-            Self::Kinematic(_) => None,
+            Self::Kinematic(_) | Self::Replay(_) => None,
         }
     }
 
@@ -55,6 +121,7 @@ impl RobotBackend for DaemonBackend {
         match self {
             Self::Sim(s) => s.dof(),
             Self::Kinematic(k) => k.dof(),
+            Self::Replay(r) => r.dof(),
         }
     }
 
@@ -62,6 +129,7 @@ impl RobotBackend for DaemonBackend {
         match self {
             Self::Sim(s) => s.read(),
             Self::Kinematic(k) => k.read(),
+            Self::Replay(r) => r.read(),
         }
     }
 
@@ -69,6 +137,7 @@ impl RobotBackend for DaemonBackend {
         match self {
             Self::Sim(s) => s.write_setpoint(q),
             Self::Kinematic(k) => k.write_setpoint(q),
+            Self::Replay(r) => r.write_setpoint(q),
         }
     }
 
@@ -76,6 +145,7 @@ impl RobotBackend for DaemonBackend {
         match self {
             Self::Sim(s) => s.time_s(),
             Self::Kinematic(k) => k.time_s(),
+            Self::Replay(r) => r.time_s(),
         }
     }
 
@@ -83,6 +153,7 @@ impl RobotBackend for DaemonBackend {
         match self {
             Self::Sim(s) => s.fault(),
             Self::Kinematic(k) => k.fault(),
+            Self::Replay(r) => r.fault(),
         }
     }
 }

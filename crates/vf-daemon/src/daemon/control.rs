@@ -281,7 +281,40 @@ impl ControlThread {
             s => (LoopInput::Operator(OperatorInput::Hold), s),
         };
         self.apply_hand(now, measured.as_ref());
-        self.fill_input(tick, &intent, measured.as_ref(), &input);
+        self.execute(tick, &intent, measured, input, safety);
+    }
+
+    /// One recorded cycle again (`vfd replay`): the recorded intent, the measurement
+    /// the replay backend was loaded with, and the input and safety hold the live
+    /// cycle decided (its timeouts and lease checks are the live clock's and are not
+    /// decided again); from there the same phases as [`Self::run_cycle`].
+    pub fn replay_cycle(
+        &mut self,
+        tick: &Tick,
+        intent: &Intent,
+        input: LoopInput,
+        decided: SafetyCode,
+    ) {
+        self.apply_intent(intent);
+        let (measured, read_safety) = self.read(tick.woke_ns);
+        let safety = match read_safety {
+            SafetyCode::BackendFault => SafetyCode::BackendFault,
+            _ => decided,
+        };
+        self.apply_hand(tick.woke_ns, measured.as_ref());
+        self.execute(tick, intent, measured, input, safety);
+    }
+
+    /// The phases after the decision: the step, the records, the hand-off.
+    fn execute(
+        &mut self,
+        tick: &Tick,
+        intent: &Intent,
+        measured: Option<MeasuredState>,
+        input: LoopInput,
+        safety: SafetyCode,
+    ) {
+        self.fill_input(tick, intent, measured.as_ref(), &input);
         let stepped = match measured {
             Some(_) => match self.cycle.step(&self.scene, &mut self.backend, input) {
                 Ok((c, _)) => {
@@ -295,6 +328,7 @@ impl ControlThread {
             },
             None => None,
         };
+        self.record.input.write_failed = flag(measured.is_some() && stepped.is_none());
         let safety = match (stepped, safety) {
             (None, SafetyCode::None) => SafetyCode::BackendFault,
             (_, s) => s,
@@ -306,7 +340,7 @@ impl ControlThread {
         } else {
             safety
         };
-        self.fill(tick, &intent, measured.as_ref(), safety);
+        self.fill(tick, intent, measured.as_ref(), safety);
         self.hand_off(tick);
     }
 
@@ -424,6 +458,7 @@ impl ControlThread {
     ) {
         let r = &mut self.record.input;
         r.seq = tick.index;
+        r.cycle = self.summary.cycles;
         r.measured_valid = flag(measured.is_some());
         if let Some(m) = measured {
             r.measured_time_s = m.time_s;
@@ -611,6 +646,16 @@ impl ControlThread {
     /// The backend (for tests).
     pub fn backend(&self) -> &DaemonBackend {
         &self.backend
+    }
+
+    /// The backend, to load a replayed measurement.
+    pub fn backend_mut(&mut self) -> &mut DaemonBackend {
+        &mut self.backend
+    }
+
+    /// The record of the newest cycle (as handed to the IO thread).
+    pub fn record(&self) -> &Published {
+        &self.record
     }
 
     /// The joint values the controller plans from.

@@ -46,7 +46,7 @@ mod io;
 mod run;
 mod session;
 
-pub use backend::DaemonBackend;
+pub use backend::{DaemonBackend, ReplayBackend};
 pub use config::{BackendKind, ConfigError, DaemonConfig, ForceSource, Mode};
 pub use control::{
     ControlPorts, ControlThread, HOLD_CODES, LIMITER_CODES, Published, SAFETY_CODES, SUMMARY_EVERY,

@@ -20,7 +20,9 @@ use crate::rt::{
     latest_cell, prefault_stack, spsc_ring,
 };
 
-use crate::record::{RecordSummary, Recorder};
+use crate::record::{
+    RUN_METADATA, RecordSummary, Recorder, SCENE_METADATA, SceneFiles, run_metadata, scene_metadata,
+};
 
 use super::backend::DaemonBackend;
 use super::config::{BackendKind, ConfigError, DaemonConfig};
@@ -220,7 +222,13 @@ impl Daemon {
         let control_done = Arc::new(AtomicBool::new(false));
         let (recorder, recorder_in) = match &config.record {
             Some(path) => {
-                let (r, p) = Recorder::start(path, &config.scene, run_metadata(config, &prefix))
+                let files = SceneFiles::collect(&config.scene)
+                    .map_err(|e| DaemonError::Scene(e.to_string()))?;
+                let metadata = [
+                    (RUN_METADATA, run_metadata(config, &prefix)),
+                    (SCENE_METADATA, scene_metadata(&control)),
+                ];
+                let (r, p) = Recorder::start(path, &files, &metadata)
                     .map_err(|e| DaemonError::Scene(e.to_string()))?;
                 (Some(r), Some(p))
             }
@@ -361,21 +369,6 @@ impl Drop for Daemon {
 fn rt_throttled() -> bool {
     std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
         .map_or(true, |s| s.trim() != "-1")
-}
-
-/// The run's settings and versions, as the recording's metadata.
-fn run_metadata(config: &DaemonConfig, prefix: &str) -> std::collections::BTreeMap<String, String> {
-    let mut m = std::collections::BTreeMap::new();
-    m.insert("vfd_version".into(), env!("CARGO_PKG_VERSION").into());
-    m.insert("scene".into(), config.scene.display().to_string());
-    m.insert("rate_hz".into(), config.rate_hz.to_string());
-    m.insert("mode".into(), format!("{:?}", config.mode));
-    m.insert("force_source".into(), format!("{:?}", config.force_source));
-    m.insert("qp_backend".into(), format!("{:?}", config.qp_backend));
-    m.insert("robot".into(), format!("{:?}", config.backend));
-    m.insert("seed".into(), config.seed.to_string());
-    m.insert("prefix".into(), prefix.to_owned());
-    m
 }
 
 /// The control thread: real-time set-up, then one cycle per period until stopped.

@@ -3,7 +3,11 @@
 use crate::wire::MAX_DOF;
 
 /// [`CycleInput::version`].
-pub const CYCLE_INPUT_VERSION: u32 = 1;
+///
+/// Version 2 added [`CycleInput::cycle`] (the loop's own count), so that a replay can
+/// tell a lost record from a skipped deadline (`seq` jumps on both), and
+/// [`CycleInput::write_failed`].
+pub const CYCLE_INPUT_VERSION: u32 = 2;
 
 /// What kind of operator input a cycle used ([`CycleInput::input_code`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -19,7 +23,20 @@ pub enum InputCode {
     Velocity = 3,
 }
 
-/// The inputs of one control cycle (`#[repr(C)]`, 256 bytes, no implicit padding):
+impl InputCode {
+    /// The code's input kind (`None`: not a code of this version).
+    pub const fn from_u32(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::Hold),
+            1 => Some(Self::ForceSensor),
+            2 => Some(Self::Force),
+            3 => Some(Self::Velocity),
+            _ => None,
+        }
+    }
+}
+
+/// The inputs of one control cycle (`#[repr(C)]`, 272 bytes, no implicit padding):
 /// the measurement the loop read, the operator input it stepped with, and the
 /// clients' intent that was in force.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -57,9 +74,16 @@ pub struct CycleInput {
     pub gains_epoch: u64,
     /// Admittance `k` (m/(N·s)), teleoperation speed (m/s), `k_r`.
     pub gains: [f64; 3],
+    /// Cycles the control thread ran before this one (0 for the first): consecutive
+    /// records differ by exactly 1, so a gap is a lost record.
+    pub cycle: u64,
+    /// 1 when the backend refused this cycle's setpoint (a write error).
+    pub write_failed: u32,
+    /// Zero (explicit padding).
+    pub reserved: u32,
 }
 
-const _: () = assert!(size_of::<CycleInput>() == 256);
+const _: () = assert!(size_of::<CycleInput>() == 272);
 
 impl CycleInput {
     /// All zero but `version`.
@@ -81,6 +105,9 @@ impl CycleInput {
             enable_epoch: 0,
             gains_epoch: 0,
             gains: [0.0; 3],
+            cycle: 0,
+            write_failed: 0,
+            reserved: 0,
         }
     }
 }

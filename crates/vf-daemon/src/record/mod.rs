@@ -12,7 +12,10 @@
 //! `vf-repr-c-le`: the bytes of [`CycleInput`] followed by those of
 //! [`FixtureState`](crate::wire::FixtureState), little-endian, as their `#[repr(C)]`
 //! layouts (`docs/ipc.md` for the state; [`CycleInput`] below). Attachments: the scene
-//! file as given (`scene.toml`). Metadata `vfd`: the run's settings and versions.
+//! file as given (`scene.toml`) and every file it references (`scene/robot.urdf`,
+//! `scene/anatomy[i].file`, `scene/path.file`; [`SceneFiles`]), enough to rebuild the
+//! scene without the originals. Metadata `vfd`: the run's settings and versions;
+//! `vfd.scene`: the controller's registration as built ([`scene_metadata`]).
 //!
 //! # Decisions
 //!
@@ -29,8 +32,17 @@
 
 mod cycle;
 mod export;
+mod metadata;
+mod scene_files;
 mod writer;
 
 pub use cycle::{CYCLE_INPUT_VERSION, CycleInput, InputCode};
 pub use export::{ExportCounts, ExportError, export_csv, read_cycles};
+pub use metadata::{
+    MetadataError, RUN_METADATA, RecordedRun, SCENE_METADATA, check_scene, run_metadata,
+    scene_metadata,
+};
+pub use scene_files::{
+    ReferencedFile, SCENE_ATTACHMENT, SCENE_FILE_PREFIX, SceneFiles, SceneFilesError,
+};
 pub use writer::{CYCLE_TOPIC, RECORDER_RING, RecordSummary, Recorder, RecorderError};

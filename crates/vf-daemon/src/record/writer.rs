@@ -17,6 +17,7 @@ use crate::rt::{Consumer, Producer, spsc_ring};
 use crate::wire::FixtureState;
 
 use super::cycle::CycleInput;
+use super::scene_files::{SCENE_ATTACHMENT, SceneFiles};
 
 /// Records the ring between the IO thread and the recorder holds (about 1 s at 1 kHz).
 pub const RECORDER_RING: usize = 1024;
@@ -74,13 +75,13 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path`, writes the header, the scene file as an attachment and the
-    /// run's metadata, and starts the recorder thread; returns it and the producer
+    /// Creates `path`, writes the header, the scene file and every file it references
+    /// as attachments and the run's metadata records (name, entries), and starts the recorder thread; returns it and the producer
     /// end the IO thread pushes records into.
     pub fn start(
         path: &Path,
-        scene_file: &Path,
-        metadata: BTreeMap<String, String>,
+        scene: &SceneFiles,
+        metadata: &[(&str, BTreeMap<String, String>)],
     ) -> Result<(Self, Producer<Published>), RecorderError> {
         let err = |e: &dyn std::fmt::Display| RecorderError::Io {
             path: path.to_owned(),
@@ -92,20 +93,14 @@ impl Recorder {
             .chunk_size(Some(CHUNK_BYTES))
             .profile("vfd");
         let mut w = opts.create(BufWriter::new(file)).map_err(|e| err(&e))?;
-        let scene = std::fs::read(scene_file).map_err(|e| err(&e))?;
-        w.attach(&Attachment {
-            log_time: 0,
-            create_time: 0,
-            name: "scene.toml".into(),
-            media_type: "application/toml".into(),
-            data: scene.into(),
-        })
-        .map_err(|e| err(&e))?;
-        w.write_metadata(&mcap::records::Metadata {
-            name: "vfd".into(),
-            metadata,
-        })
-        .map_err(|e| err(&e))?;
+        attach_scene(&mut w, scene).map_err(|e| err(&e))?;
+        for (name, entries) in metadata {
+            w.write_metadata(&mcap::records::Metadata {
+                name: (*name).to_owned(),
+                metadata: entries.clone(),
+            })
+            .map_err(|e| err(&e))?;
+        }
         let schema = w
             .add_schema(
                 "vf.RecordedCycle.v1",
@@ -151,6 +146,31 @@ impl Drop for Recorder {
             let _ = t.join();
         }
     }
+}
+
+/// The scene file and every file it references, as attachments (the scene's
+/// `SceneFiles` decisions).
+fn attach_scene(
+    w: &mut Writer<BufWriter<File>>,
+    scene: &SceneFiles,
+) -> Result<(), mcap::McapError> {
+    w.attach(&Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: SCENE_ATTACHMENT.into(),
+        media_type: "application/toml".into(),
+        data: scene.scene.as_slice().into(),
+    })?;
+    for f in &scene.files {
+        w.attach(&Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: f.attachment_name(),
+            media_type: f.media_type().into(),
+            data: f.data.as_slice().into(),
+        })?;
+    }
+    Ok(())
 }
 
 fn record_main(

@@ -1,0 +1,256 @@
+//! The replay driver: the scene rebuilt from the file, the daemon's control thread on
+//! a [`ReplayBackend`], one recorded cycle after another.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use vf_core::backend::MeasuredState;
+use vf_core::control_loop::{ControlLoop, LoopInput, LoopSettings};
+use vf_core::controller::{Controller, ControllerOptions, OperatorInput};
+use vf_core::robot::JointVector;
+
+use crate::daemon::{
+    ControlPorts, ControlThread, DaemonBackend, DaemonConfig, HandSample, InputSample, Intent,
+    Mode, Published, ReplayBackend, Summary, load_scenes,
+};
+use crate::record::{CycleInput, InputCode, check_scene};
+use crate::rt::{Tick, latest_cell, spsc_ring};
+use crate::wire::{FixtureState, ModeCode, SafetyCode};
+
+use super::diff::StateDiffer;
+use super::{Difference, Recording, ReplayError, ReplayReport};
+
+/// How to replay.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ReplayOptions {
+    /// Pace the replay at this multiple of the recorded time (1.0: real time); `None`:
+    /// as fast as it runs.
+    pub speed: Option<f64>,
+    /// Stop at the first difference (default: go on and count every differing cycle).
+    pub stop_at_first: bool,
+}
+
+/// The intent the recorded cycle ran under (the lease bookkeeping from the state).
+fn recorded_intent(input: &CycleInput, state: &FixtureState) -> Intent {
+    Intent {
+        enabled: input.enabled != 0,
+        enable_epoch: input.enable_epoch,
+        mode: match ModeCode::from_code(input.mode) {
+            Ok(ModeCode::Teleop) => Mode::Teleop,
+            _ => Mode::HandsOn,
+        },
+        admittance_gain: input.gains[0],
+        teleop_gain: input.gains[1],
+        k_r: input.gains[2],
+        gains_epoch: input.gains_epoch,
+        lease_holder: state.commands.lease_holder,
+        holder_seen_ns: 0,
+        lease_start_serial: 0,
+        commands: state.commands,
+    }
+}
+
+/// The loop input the recorded cycle stepped with.
+fn recorded_input(input: &CycleInput) -> Result<LoopInput, String> {
+    let v = Vector3::from(input.input);
+    Ok(match InputCode::from_u32(input.input_code) {
+        Some(InputCode::Hold) => LoopInput::Operator(OperatorInput::Hold),
+        Some(InputCode::ForceSensor) => LoopInput::ForceSensor,
+        Some(InputCode::Force) => LoopInput::Operator(OperatorInput::HandsOn { force_tool_n: v }),
+        Some(InputCode::Velocity) => {
+            LoopInput::Operator(OperatorInput::Teleop { deflection_tool: v })
+        }
+        None => return Err(format!("input_code {} is unknown", input.input_code)),
+    })
+}
+
+/// The measurement the recorded cycle read (`None`: the read failed).
+fn recorded_measurement(input: &CycleInput) -> Option<MeasuredState> {
+    (input.measured_valid != 0).then(|| {
+        let has = input.has_force != 0;
+        MeasuredState {
+            time_s: input.measured_time_s,
+            seq: input.measured_seq,
+            q: JointVector::from(input.measured_q),
+            force_tool_n: has.then(|| Vector3::from(input.force_tool_n)),
+            torque_tool_nm: has.then(|| Vector3::from(input.torque_tool_nm)),
+        }
+    })
+}
+
+/// The safety hold the live cycle decided before the step (the step's own outcomes,
+/// a refused write and the controller's FAULT, are derived again).
+fn decided_safety(state: &FixtureState) -> SafetyCode {
+    match SafetyCode::from_code(state.safety) {
+        Ok(SafetyCode::ControllerFault | SafetyCode::BackendFault) | Err(_) => SafetyCode::None,
+        Ok(s) => s,
+    }
+}
+
+/// The tick the recorded cycle woke on.
+fn recorded_tick(state: &FixtureState) -> Tick {
+    let lateness = u64::try_from(state.timing.lateness_ns).unwrap_or(0);
+    Tick {
+        index: state.seq,
+        deadline_ns: state.time_ns.saturating_sub(lateness),
+        woke_ns: state.time_ns,
+        lateness_ns: lateness,
+        missed: 0,
+    }
+}
+
+/// Replays `recording` (see the module docs); `sink` sees every replayed record (for
+/// the live view).
+pub fn replay(
+    recording: &Recording,
+    options: &ReplayOptions,
+    mut sink: impl FnMut(&Published),
+) -> Result<ReplayReport, ReplayError> {
+    let started = Instant::now();
+    let mut thread = build(recording)?;
+    let setup_s = started.elapsed().as_secs_f64();
+    let differ = StateDiffer::new();
+    let mut report = ReplayReport {
+        cycles: 0,
+        recorded: recording.cycles.len(),
+        differing_cycles: 0,
+        first: None,
+        recorded_s: recording.duration_s(),
+        setup_s,
+        replay_s: 0.0,
+        complete: recording.complete,
+    };
+    let t0_ns = recording.cycles.first().map_or(0, |c| c.1.time_ns);
+    let run_started = Instant::now();
+    for (index, (input, state)) in recording.cycles.iter().enumerate() {
+        let expected_cycle = index as u64;
+        if input.cycle != expected_cycle {
+            return Err(ReplayError::Gap {
+                path: recording.path.clone(),
+                index,
+                expected: expected_cycle,
+                found: input.cycle,
+            });
+        }
+        if let Some(speed) = options.speed {
+            pace(run_started, state.time_ns.saturating_sub(t0_ns), speed);
+        }
+        let loop_input = recorded_input(input).map_err(|message| ReplayError::Format {
+            path: recording.path.clone(),
+            message: format!("record {index} (cycle {}): {message}", input.cycle),
+        })?;
+        if let DaemonBackend::Replay(b) = thread.backend_mut() {
+            b.load(
+                recorded_measurement(input),
+                input.write_failed != 0,
+                state.backend_time_s,
+            );
+        }
+        let intent = recorded_intent(input, state);
+        thread.replay_cycle(
+            &recorded_tick(state),
+            &intent,
+            loop_input,
+            decided_safety(state),
+        );
+        report.cycles += 1;
+        let replayed = thread.record();
+        sink(replayed);
+        if let Some(d) = differ.first_difference(state, &replayed.state) {
+            report.differing_cycles += 1;
+            if report.first.is_none() {
+                report.first = Some(Difference {
+                    index,
+                    cycle: input.cycle,
+                    seq: state.seq,
+                    time_ns: state.time_ns,
+                    field: d,
+                });
+            }
+            if options.stop_at_first {
+                break;
+            }
+        }
+    }
+    report.replay_s = run_started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// Sleeps until `offset_ns` of recorded time, at `speed`, has passed since `start`.
+fn pace(start: Instant, offset_ns: u64, speed: f64) {
+    if !(speed.is_finite() && speed > 0.0) {
+        return;
+    }
+    let due = Duration::from_secs_f64(offset_ns as f64 * 1e-9 / speed);
+    let now = start.elapsed();
+    if due > now {
+        std::thread::sleep(due - now);
+    }
+}
+
+/// The control thread of the recorded run, rebuilt from the file.
+fn build(recording: &Recording) -> Result<ControlThread, ReplayError> {
+    let scene_err = |message: String| ReplayError::Scene {
+        path: recording.path.clone(),
+        message,
+    };
+    let dir = std::env::temp_dir().join(format!(
+        "vfd-replay-{}-{:x}",
+        std::process::id(),
+        crate::rt::now_ns()
+    ));
+    let scene_path = recording
+        .scene
+        .materialize(&dir)
+        .map_err(|e| scene_err(e.to_string()))?;
+    let run = &recording.run;
+    let loaded = load_scenes(&scene_path, run.seed);
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut control = loaded.map_err(|e| scene_err(e.to_string()))?.control;
+    control.controller.rate_hz = run.rate_hz;
+    check_scene(&recording.scene_metadata, &control).map_err(|e| scene_err(e.to_string()))?;
+    let controller = Controller::new(
+        &control,
+        ControllerOptions {
+            backend: run.qp_backend,
+            fallback: true,
+        },
+    )
+    .map_err(|e| scene_err(format!("controller: {e}")))?;
+    let cycle = ControlLoop::new(controller, LoopSettings::default(), &control.home_q)
+        .map_err(|e| scene_err(format!("controller: {e}")))?;
+    let mut config = DaemonConfig::new(scene_path);
+    config.rate_hz = run.rate_hz;
+    config.mode = run.mode;
+    config.force_source = run.force_source;
+    config.qp_backend = run.qp_backend;
+    let backend = DaemonBackend::Replay(ReplayBackend::new(control.robot.dof()));
+    let (_intent_w, intent) = latest_cell(recorded_intent(
+        &CycleInput::zeroed(),
+        &FixtureState::zeroed(),
+    ));
+    let (_input_w, input) = latest_cell(InputSample::NONE);
+    let (_hand_w, hand) = latest_cell(HandSample::NONE);
+    // The records also stay in the thread (`ControlThread::record`); the ring's
+    // refusals once full are harmless here.
+    let (out, _records) = spsc_ring::<Published>(2).map_err(|e| scene_err(format!("ring: {e}")))?;
+    let (summary, _summary_r) = latest_cell(Summary::new(config.period_ns()));
+    let ports = ControlPorts {
+        intent,
+        input,
+        hand,
+        out,
+        summary,
+        io_thread: None,
+    };
+    Ok(ControlThread::new(
+        cycle,
+        control,
+        backend,
+        ports,
+        &config,
+        Arc::new(AtomicBool::new(false)),
+    ))
+}
