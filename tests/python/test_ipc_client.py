@@ -143,7 +143,7 @@ class Daemon:
         # --duration is a backstop only: the daemon stops itself even if this process is
         # killed before its finalizer runs. The test stops it with SIGINT long before.
         self.proc = subprocess.Popen(
-            [str(binary), "run", "--mode", "teleop", "--prefix", prefix,
+            [str(binary), "run", "--no-record", "--mode", "teleop", "--prefix", prefix,
              "--duration", str(3 * MODULE_BUDGET_S)],
             cwd=ROOT, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
 

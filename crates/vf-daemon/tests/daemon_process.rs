@@ -117,7 +117,14 @@ impl Proc {
     /// `vfd run --prefix <prefix> <args>`, returned once it serves the prefix (its
     /// header is printed after the services are open and the threads run).
     fn daemon(prefix: &str, args: &[&str]) -> Self {
-        let mut all = vec!["run", "--prefix", prefix, "--duration", CHILD_LIFETIME_S];
+        let mut all = vec![
+            "run",
+            "--no-record",
+            "--prefix",
+            prefix,
+            "--duration",
+            CHILD_LIFETIME_S,
+        ];
         all.extend_from_slice(args);
         let mut d = Self::vfd("vfd run", &all);
         d.wait_stdout(&format!("services under '{prefix}'"), LONG);
@@ -818,6 +825,7 @@ fn a_second_daemon_on_the_same_prefix_refuses_to_start_and_names_the_first_pid()
         "second vfd run",
         &[
             "run",
+            "--no-record",
             "--prefix",
             &prefix,
             "--robot",

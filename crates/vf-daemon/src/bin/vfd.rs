@@ -6,7 +6,7 @@
 //!         [--command-timeout S] [--lease-timeout S] [--measurement-timeout S]
 //!         [--max-force N] [--max-deflection D] [--priority 1..99] [--cpu N]
 //!         [--lock-memory] [--no-realtime] [--seed N] [--duration S] [--measure]
-//!         [--record FILE.mcap] [--busy-wait]
+//!         [--record FILE.mcap | --no-record] [--busy-wait]
 //!         [--with-operator [--subject N] [--operator-time-limit S]]
 //! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
 //!         [--seed N] [--prefix P] [--time-limit S]
@@ -17,8 +17,9 @@
 //!
 //! The scene defaults to the bundled nasal phantom. `run` prints a live status line
 //! and, on SIGINT/SIGTERM (or when `--duration` ends, or the operator it started
-//! exits), holds the robot, publishes the last state and prints a summary. See
-//! `docs/daemon.md`.
+//! exits), holds the robot, publishes the last state and prints a summary. It
+//! records to `recordings/<scene>-<mode>-<UTC time>.mcap` unless given `--record
+//! FILE` or `--no-record`. See `docs/daemon.md`.
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -66,6 +67,47 @@ fn mode(s: &str) -> Result<Mode, Usage> {
     }
 }
 
+/// Where `vfd run` records when not told: `recordings/<scene>-<mode>-<UTC time>.mcap`
+/// under the current folder (recording is on unless `--no-record`, so that no run's
+/// data is lost to a forgotten option).
+fn run_recording_name(c: &DaemonConfig) -> PathBuf {
+    let scene = c
+        .scene
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("scene");
+    let mode = match c.mode {
+        Mode::HandsOn => "hands-on",
+        Mode::Teleop => "teleop",
+    };
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    PathBuf::from("recordings").join(format!("{scene}-{mode}-{}.mcap", utc_stamp(secs)))
+}
+
+/// `YYYYMMDDTHHMMSSZ` of a Unix time (s), in UTC (the proleptic Gregorian calendar,
+/// from the day count by the civil-from-days algorithm).
+fn utc_stamp(unix_s: u64) -> String {
+    let days = (unix_s / 86_400) as i64;
+    let rem = unix_s % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z",
+        rem / 3_600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
 /// `vfd run`'s options.
 struct RunArgs {
     config: DaemonConfig,
@@ -80,6 +122,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
     let mut subject = 9;
     let mut operator_time_limit_s = 300.0;
     let mut measure = false;
+    let mut record = true;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -125,6 +168,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
             "--measure" => measure = true,
             "--record" => c.record = Some(PathBuf::from(value(&mut it, a)?)),
+            "--no-record" => record = false,
             "--with-operator" => with_operator = true,
             "--subject" => subject = number(value(&mut it, a)?, a)?,
             "--operator-time-limit" => operator_time_limit_s = number(value(&mut it, a)?, a)?,
@@ -134,6 +178,11 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
     }
     if subject > 9 {
         return Err(Usage(format!("--subject: 0..=9, not {subject}")));
+    }
+    if !record {
+        c.record = None;
+    } else if c.record.is_none() {
+        c.record = Some(run_recording_name(&c));
     }
     if measure {
         // Every cycle of the run (10 minutes when no --duration), 4 bytes each.
@@ -459,6 +508,16 @@ fn cmd_run(args: RunArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
+    if let Some(dir) = args.config.record.as_ref().and_then(|f| f.parent())
+        && !dir.as_os_str().is_empty()
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        eprintln!(
+            "vfd run: cannot create the recording folder {}: {e}",
+            dir.display()
+        );
+        return ExitCode::FAILURE;
+    }
     let mut daemon = match Daemon::start(&args.config) {
         Ok(d) => d,
         Err(e) => {
@@ -573,6 +632,13 @@ fn print_header(info: &SceneInfo, prefix: &str, c: &DaemonConfig) {
         "  {:?} robot, {:.0} Hz, {:?} mode, {:?} QP, services under '{prefix}'",
         c.backend, c.rate_hz, c.mode, c.qp_backend
     );
+    match &c.record {
+        Some(f) => println!(
+            "  recording every cycle to {} (replay: vfd replay {0}; --no-record to turn off)",
+            f.display()
+        ),
+        None => println!("  not recording (--no-record)"),
+    }
 }
 
 fn code_name<T: Copy>(all: &[T], i: usize, name: impl Fn(T) -> &'static str) -> &'static str {
@@ -763,4 +829,18 @@ fn print_summary(o: &RunOutcome, elapsed_s: f64) {
         o.io.ports.requests_served,
         o.io.leases_expired
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::utc_stamp;
+
+    #[test]
+    fn utc_stamps_match_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101T000000Z");
+        // 2000-02-29 12:34:56 UTC (a leap day of a century leap year).
+        assert_eq!(utc_stamp(951_827_696), "20000229T123456Z");
+        // 2026-12-18 00:00:00 UTC.
+        assert_eq!(utc_stamp(1_797_552_000), "20261218T000000Z");
+    }
 }
