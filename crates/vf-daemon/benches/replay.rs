@@ -45,11 +45,12 @@ fn record(name: &str, scene: &Path) -> PathBuf {
 fn bench_scene(c: &mut Criterion, name: &str, scene: &Path) {
     let file = record(name, scene);
     let rec = Recording::open(&file).expect("the recording");
-    let _ = std::fs::remove_file(&file);
+    let first = replay(&rec, &ReplayOptions::default(), |_| {}).expect("replays");
     println!(
-        "replay/{name}: {} cycles, {:.2} s recorded",
-        rec.cycles.len(),
-        rec.duration_s()
+        "replay/{name}: {} cycles, {:.2} s recorded, {:.0}x real time in the first pass",
+        first.cycles,
+        first.recorded_s,
+        first.speed()
     );
     c.bench_function(&format!("replay/{name}"), |b| {
         // The cycles only: rebuilding the scene (the BVH of a large mesh) is timed
@@ -64,6 +65,7 @@ fn bench_scene(c: &mut Criterion, name: &str, scene: &Path) {
             total
         })
     });
+    let _ = std::fs::remove_file(&file);
 }
 
 fn benches(c: &mut Criterion) {

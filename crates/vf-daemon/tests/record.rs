@@ -137,9 +137,9 @@ fn a_recording_killed_with_sigkill_reads_back_to_its_last_complete_chunk() {
     assert!(n >= 1000, "only {n} cycles read back");
     // What was written replays: every cycle up to the cut, bit for bit.
     let rec = vf_daemon::replay::Recording::open(&file).expect("a cut recording opens");
-    assert!(!rec.complete);
-    assert_eq!(rec.cycles.len() as u64, n);
     let report = vf_daemon::replay::replay(&rec, &Default::default(), |_| {}).expect("it replays");
+    assert!(!report.complete);
+    assert_eq!(report.recorded as u64, n);
     assert!(report.identical(), "{report:?}");
     let _ = std::fs::remove_file(&file);
 }

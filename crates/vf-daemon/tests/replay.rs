@@ -10,6 +10,7 @@ use std::sync::OnceLock;
 
 use vf_daemon::record::CycleInput;
 use vf_daemon::replay::{Recording, ReplayOptions, replay};
+use vf_daemon::wire::FixtureState;
 
 const VFD: &str = env!("CARGO_BIN_EXE_vfd");
 
@@ -41,8 +42,8 @@ fn sim_run() -> &'static Path {
 }
 
 /// Cycles with at least one active constraint pair.
-fn cycles_with_active_constraints(rec: &Recording) -> usize {
-    rec.cycles
+fn cycles_with_active_constraints(cycles: &[(CycleInput, FixtureState)]) -> usize {
+    cycles
         .iter()
         .filter(|(_, s)| {
             s.contacts[..(s.pair_count as usize).min(s.contacts.len())]
@@ -55,19 +56,19 @@ fn cycles_with_active_constraints(rec: &Recording) -> usize {
 #[test]
 fn a_ten_second_simulated_run_with_contacts_replays_bit_identical() {
     let rec = Recording::open(sim_run()).expect("the recording");
-    assert!(rec.complete, "a finished recording");
+    let (cycles, complete) = rec.read_cycles().expect("the cycles");
+    assert!(complete, "a finished recording");
     assert!(
-        rec.cycles.len() >= 9_900,
+        cycles.len() >= 9_900,
         "10 s at 1 kHz recorded: {} cycles",
-        rec.cycles.len()
+        cycles.len()
     );
-    let active = cycles_with_active_constraints(&rec);
+    let active = cycles_with_active_constraints(&cycles);
     assert!(
         active > 1_000,
         "the run must exercise the constraints: {active} cycles with an active pair"
     );
-    let moving = rec
-        .cycles
+    let moving = cycles
         .iter()
         .filter(|(_, s)| s.dq.iter().any(|x| *x != 0.0))
         .count();
@@ -75,7 +76,8 @@ fn a_ten_second_simulated_run_with_contacts_replays_bit_identical() {
     let report = replay(&rec, &ReplayOptions::default(), |_| {}).expect("replays");
     assert_eq!(report.first, None, "{report:?}");
     assert!(report.identical());
-    assert_eq!(report.cycles, rec.cycles.len());
+    assert_eq!(report.cycles, cycles.len());
+    assert!(report.complete);
 }
 
 /// Rewrites `src` into `dst` with every record as it was, but `edit` applied to the
@@ -151,8 +153,9 @@ fn rewrite_with(src: &Path, dst: &Path, index: usize, edit: impl Fn(&mut [u8])) 
 fn a_flipped_input_bit_is_named_with_its_cycle() {
     let rec = Recording::open(sim_run()).expect("the recording");
     // A cycle in the middle of the run, while the robot moves.
-    let index = rec.cycles.len() / 2;
-    assert!(rec.cycles[index].1.dq.iter().any(|x| *x != 0.0));
+    let (cycles, _) = rec.read_cycles().expect("the cycles");
+    let index = cycles.len() / 2;
+    assert!(cycles[index].1.dq.iter().any(|x| *x != 0.0));
     let tampered =
         std::env::temp_dir().join(format!("vfd-replay-flip-{}.mcap", std::process::id()));
     // The lowest mantissa bit of joint 0's measured position.
@@ -166,7 +169,7 @@ fn a_flipped_input_bit_is_named_with_its_cycle() {
         .expect("vfd replay runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(out.status.code(), Some(1), "differences exit 1: {stdout}");
-    let cycle = rec.cycles[index].0.cycle;
+    let cycle = cycles[index].0.cycle;
     assert!(
         stdout.contains(&format!("the first is cycle {cycle} ")),
         "names cycle {cycle}: {stdout}"
@@ -205,7 +208,9 @@ fn a_clarabel_run_replays_bit_identical() {
     let rec = Recording::open(&file).expect("the recording");
     assert_eq!(rec.run.qp_backend, vf_core::controller::QpBackend::Clarabel);
     let clarabel = rec
-        .cycles
+        .read_cycles()
+        .expect("the cycles")
+        .0
         .iter()
         .filter(|(_, s)| s.solver == vf_daemon::wire::SolverCode::Clarabel.code())
         .count();

@@ -301,10 +301,8 @@ fn cmd_replay(args: &ReplayArgs) -> ExitCode {
         }
     };
     println!(
-        "{}: {} cycles, {:.1} s recorded at {} Hz ({} backend, {} robot, vfd {}){}",
+        "{}: recorded at {} Hz ({} backend, {} robot, vfd {}); scene `{}`, {} files embedded",
         args.file.display(),
-        recording.cycles.len(),
-        recording.duration_s(),
         recording.run.rate_hz,
         recording
             .run_metadata
@@ -315,11 +313,11 @@ fn cmd_replay(args: &ReplayArgs) -> ExitCode {
             .get("robot")
             .map_or("?", String::as_str),
         recording.run.vfd_version,
-        if recording.complete {
-            ""
-        } else {
-            " (unfinished: read to its last complete chunk)"
-        }
+        recording
+            .scene_metadata
+            .get("name")
+            .map_or("?", String::as_str),
+        recording.scene.files.len() + 1,
     );
     let report = match replay(&recording, &args.options, |_| {}) {
         Ok(r) => r,
@@ -329,9 +327,15 @@ fn cmd_replay(args: &ReplayArgs) -> ExitCode {
         }
     };
     println!(
-        "replayed {} of {} cycles in {:.2} s ({:.0}x real time; scene and controller rebuilt in {:.2} s)",
+        "replayed {} of {} cycles ({:.1} s recorded{}) in {:.2} s ({:.0}x real time; scene and controller rebuilt in {:.2} s)",
         report.cycles,
         report.recorded,
+        report.recorded_s,
+        if report.complete {
+            ""
+        } else {
+            "; an unfinished file, read to its last complete chunk"
+        },
         report.replay_s,
         report.speed(),
         report.setup_s

@@ -1,5 +1,5 @@
 //! Reading recordings back: the raw cycle records of a `vfd run --record` file
-//! ([`read_cycles`]) and `vfd export --csv` ([`export_csv`]): one CSV file per channel
+//! ([`read_cycles`], [`RecordStream`]) and `vfd export --csv` ([`export_csv`]): one CSV file per channel
 //! group, for pandas and spreadsheets.
 //!
 //! * `cycles.csv`: one row per cycle: seq, time, operating state, mode, safety,
@@ -24,7 +24,7 @@ use crate::wire::{
 };
 
 use super::cycle::CycleInput;
-use super::writer::CYCLE_TOPIC;
+use super::stream::RecordStream;
 
 /// A recording could not be read or exported.
 #[derive(Debug, thiserror::Error)]
@@ -47,69 +47,21 @@ pub enum ExportError {
     },
 }
 
-/// A plain `#[repr(C)]` record from its bytes (any bit pattern is a valid value of
-/// its integer and float fields).
-fn from_bytes<T: Copy>(bytes: &[u8], zero: T) -> T {
-    let mut out = zero;
-    let n = size_of::<T>().min(bytes.len());
-    // SAFETY: `T` is one of this crate's `#[repr(C)]` records of integers and floats
-    // (no padding, no references, every bit pattern valid); at most `size_of::<T>()`
-    // bytes are copied into it from a slice at least that long.
-    #[allow(unsafe_code)]
-    unsafe {
-        std::ptr::copy_nonoverlapping(bytes.as_ptr(), (&raw mut out).cast::<u8>(), n);
+/// Every cycle record of the file, in order, and whether the file was complete (a
+/// file from a killed daemon has no footer; its records up to the last complete
+/// chunk are returned). Holds them all in memory: for long recordings iterate a
+/// [`RecordStream`] instead.
+pub fn read_cycles(path: &Path) -> Result<(Vec<(CycleInput, FixtureState)>, bool), ExportError> {
+    let mut stream = RecordStream::open(path)?;
+    let mut out = Vec::new();
+    while let Some(c) = stream.next_cycle() {
+        out.push(*c?);
     }
-    out
+    Ok((out, stream.complete()))
 }
 
-/// Every cycle record of the file, in order, and whether the file was complete (a
-/// file from a killed daemon has no summary; its records up to the last complete
-/// chunk are returned).
-pub fn read_cycles(path: &Path) -> Result<(Vec<(CycleInput, FixtureState)>, bool), ExportError> {
-    let io = |e: &dyn std::fmt::Display| ExportError::Io {
-        path: path.to_owned(),
-        message: e.to_string(),
-    };
-    let format = |message: String| ExportError::Format {
-        path: path.to_owned(),
-        message,
-    };
-    let bytes = std::fs::read(path).map_err(|e| io(&e))?;
-    let complete = matches!(mcap::Summary::read(&bytes), Ok(Some(_)));
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| format(e.to_string()))?;
-    let want = size_of::<CycleInput>() + size_of::<FixtureState>();
-    let mut out = Vec::new();
-    for m in stream {
-        let Ok(m) = m else {
-            break; // the unfinished tail of a killed run
-        };
-        if m.channel.topic != CYCLE_TOPIC {
-            continue;
-        }
-        if m.data.len() != want {
-            return Err(format(format!(
-                "a {CYCLE_TOPIC} message of {} bytes, expected {want}",
-                m.data.len()
-            )));
-        }
-        let (a, b) = m.data.split_at(size_of::<CycleInput>());
-        let input = from_bytes(a, CycleInput::zeroed());
-        let state = from_bytes(b, FixtureState::zeroed());
-        if input.version != super::CYCLE_INPUT_VERSION
-            || state.version != crate::wire::FIXTURE_STATE_VERSION
-        {
-            return Err(format(format!(
-                "record versions {} / {}, this vfd reads {} / {}",
-                input.version,
-                state.version,
-                super::CYCLE_INPUT_VERSION,
-                crate::wire::FIXTURE_STATE_VERSION
-            )));
-        }
-        out.push((input, state));
-    }
-    Ok((out, complete))
-}
+/// Text the CSV writers buffer before writing to their files, bytes.
+const CSV_FLUSH_BYTES: usize = 1 << 20;
 
 /// Rows written by [`export_csv`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -135,12 +87,34 @@ fn name<T: Copy>(
 /// Writes `cycles.csv`, `constraints.csv` and `events.csv` of the recording into `dir`
 /// (created if needed).
 pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportError> {
-    let (cycles, complete) = read_cycles(recording)?;
+    let mut stream = RecordStream::open(recording)?;
     std::fs::create_dir_all(dir).map_err(|e| ExportError::Io {
         path: dir.to_owned(),
         message: e.to_string(),
     })?;
-    let dof = cycles.first().map_or(0, |(_, s)| s.dof as usize);
+    let first = stream.next_cycle().transpose()?;
+    let dof = first.as_ref().map_or(0, |b| b.1.dof as usize);
+    let mut files = Vec::new();
+    for name in ["cycles.csv", "constraints.csv", "events.csv"] {
+        let path = dir.join(name);
+        let f = std::fs::File::create(&path).map_err(|err| ExportError::Io {
+            path: path.clone(),
+            message: err.to_string(),
+        })?;
+        files.push((path, std::io::BufWriter::new(f)));
+    }
+    let flush = |texts: [&mut String; 3],
+                 files: &mut Vec<(PathBuf, std::io::BufWriter<std::fs::File>)>| {
+        for (text, (path, f)) in texts.into_iter().zip(files.iter_mut()) {
+            f.write_all(text.as_bytes())
+                .map_err(|err| ExportError::Io {
+                    path: path.clone(),
+                    message: err.to_string(),
+                })?;
+            text.clear();
+        }
+        Ok::<(), ExportError>(())
+    };
     let mut c = String::new();
     let mut k = String::new();
     let mut e = String::new();
@@ -154,7 +128,11 @@ pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportEr
     let mut constraints = 0;
     let mut events = 0;
     let mut last: Option<(u32, u32, u64, u64, u32, u32)> = None;
-    for (input, s) in &cycles {
+    let mut cycles = 0usize;
+    let mut next = first;
+    while let Some(record) = next {
+        let (input, s) = &*record;
+        cycles += 1;
         let clearance = s
             .contacts()
             .iter()
@@ -263,24 +241,22 @@ pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportEr
             );
         }
         last = Some(now);
+        if c.len() + k.len() + e.len() > CSV_FLUSH_BYTES {
+            flush([&mut c, &mut k, &mut e], &mut files)?;
+        }
+        next = stream.next_cycle().transpose()?;
     }
-    for (file, text) in [
-        ("cycles.csv", &c),
-        ("constraints.csv", &k),
-        ("events.csv", &e),
-    ] {
-        let path = dir.join(file);
-        std::fs::File::create(&path)
-            .and_then(|mut f| f.write_all(text.as_bytes()))
-            .map_err(|err| ExportError::Io {
-                path: path.clone(),
-                message: err.to_string(),
-            })?;
+    flush([&mut c, &mut k, &mut e], &mut files)?;
+    for (path, f) in &mut files {
+        f.flush().map_err(|err| ExportError::Io {
+            path: path.clone(),
+            message: err.to_string(),
+        })?;
     }
     Ok(ExportCounts {
-        cycles: cycles.len(),
+        cycles,
         constraints,
         events,
-        complete,
+        complete: stream.complete(),
     })
 }

@@ -34,6 +34,7 @@ mod cycle;
 mod export;
 mod metadata;
 mod scene_files;
+mod stream;
 mod writer;
 
 pub use cycle::{CYCLE_INPUT_VERSION, CycleInput, InputCode};
@@ -45,4 +46,5 @@ pub use metadata::{
 pub use scene_files::{
     ReferencedFile, SCENE_ATTACHMENT, SCENE_FILE_PREFIX, SceneFiles, SceneFilesError,
 };
+pub use stream::{RecordItem, RecordStream};
 pub use writer::{CYCLE_TOPIC, RECORDER_RING, RecordSummary, Recorder, RecorderError};

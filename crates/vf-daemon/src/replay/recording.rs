@@ -1,17 +1,19 @@
-//! [`Recording`]: a `vfd run --record` file read whole: its scene files, metadata
-//! and cycle records.
+//! [`Recording`]: a `vfd run --record` file: its scene files and metadata, and its
+//! cycle records as a stream.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::record::{
-    CycleInput, RUN_METADATA, RecordedRun, SCENE_METADATA, SceneFiles, read_cycles,
+    CycleInput, ExportError, RUN_METADATA, RecordItem, RecordStream, RecordedRun, SCENE_METADATA,
+    SceneFiles, read_cycles,
 };
 use crate::wire::FixtureState;
 
 use super::ReplayError;
 
-/// A recording, read.
+/// A recording, opened: its scene files and metadata (read from the file's start);
+/// its cycle records are streamed from the file by [`Recording::cycles`].
 #[derive(Clone, Debug)]
 pub struct Recording {
     /// The file.
@@ -24,38 +26,30 @@ pub struct Recording {
     pub run_metadata: BTreeMap<String, String>,
     /// The `vfd.scene` metadata record as written.
     pub scene_metadata: BTreeMap<String, String>,
-    /// Every cycle record, in order.
-    pub cycles: Vec<(CycleInput, FixtureState)>,
-    /// The file has its summary (false: a killed run, read to its last chunk).
-    pub complete: bool,
 }
 
 impl Recording {
-    /// Reads `path` (a complete file, or one cut by a kill to its last complete chunk).
+    /// Opens `path` (a complete file, or one cut by a kill) and reads its scene and
+    /// metadata.
     pub fn open(path: &Path) -> Result<Self, ReplayError> {
-        let bytes = std::fs::read(path).map_err(|e| ReplayError::Io {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
         let format = |message: String| ReplayError::Format {
             path: path.to_owned(),
             message,
         };
         // Attachments and metadata come first in the file (the recorder writes them
-        // before any chunk): a linear pass finds them in a cut file too.
+        // before any message): read up to the first cycle record.
         let mut attachments: BTreeMap<String, Vec<u8>> = BTreeMap::new();
         let mut metadata: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
-        let reader = mcap::read::LinearReader::new(&bytes).map_err(|e| format(e.to_string()))?;
-        for record in reader {
-            let Ok(record) = record else { break };
-            match record {
-                mcap::records::Record::Attachment { header, data, .. } => {
-                    attachments.insert(header.name, data.into_owned());
+        let mut stream = RecordStream::open(path).map_err(|e| from_export(path, e))?;
+        while let Some(item) = stream.next_item() {
+            match item.map_err(|e| from_export(path, e))? {
+                RecordItem::Attachment { name, data } => {
+                    attachments.insert(name, data);
                 }
-                mcap::records::Record::Metadata(m) => {
-                    metadata.insert(m.name, m.metadata);
+                RecordItem::Metadata { name, entries } => {
+                    metadata.insert(name, entries);
                 }
-                _ => {}
+                RecordItem::Cycle(_) => break,
             }
         }
         let scene = SceneFiles::from_attachments(path, |name| attachments.remove(name))
@@ -67,23 +61,36 @@ impl Recording {
             .remove(SCENE_METADATA)
             .ok_or_else(|| format(format!("no '{SCENE_METADATA}' metadata record")))?;
         let run = RecordedRun::from_metadata(&run_metadata).map_err(|e| format(e.to_string()))?;
-        let (cycles, complete) = read_cycles(path).map_err(|e| format(e.to_string()))?;
         Ok(Self {
             path: path.to_owned(),
             scene,
             run,
             run_metadata,
             scene_metadata,
-            cycles,
-            complete,
         })
     }
 
-    /// The recorded span, s (first to last cycle's wake-up).
-    pub fn duration_s(&self) -> f64 {
-        match (self.cycles.first(), self.cycles.last()) {
-            (Some(a), Some(b)) => b.1.time_ns.saturating_sub(a.1.time_ns) as f64 * 1e-9,
-            _ => 0.0,
-        }
+    /// The cycle records, streamed from the file in order.
+    pub fn cycles(&self) -> Result<RecordStream, ReplayError> {
+        RecordStream::open(&self.path).map_err(|e| from_export(&self.path, e))
+    }
+
+    /// Every cycle record in memory, and whether the file was complete (for tests
+    /// and short files; a long recording is better streamed with [`Self::cycles`]).
+    pub fn read_cycles(&self) -> Result<(Vec<(CycleInput, FixtureState)>, bool), ReplayError> {
+        read_cycles(&self.path).map_err(|e| from_export(&self.path, e))
+    }
+}
+
+fn from_export(path: &Path, e: ExportError) -> ReplayError {
+    match e {
+        ExportError::Io { message, .. } => ReplayError::Io {
+            path: path.to_owned(),
+            message,
+        },
+        ExportError::Format { message, .. } => ReplayError::Format {
+            path: path.to_owned(),
+            message,
+        },
     }
 }

@@ -111,20 +111,79 @@ pub fn replay(
     let started = Instant::now();
     let mut thread = build(recording)?;
     let setup_s = started.elapsed().as_secs_f64();
-    let differ = StateDiffer::new();
     let mut report = ReplayReport {
         cycles: 0,
-        recorded: recording.cycles.len(),
+        recorded: 0,
         differing_cycles: 0,
         first: None,
-        recorded_s: recording.duration_s(),
+        recorded_s: 0.0,
         setup_s,
         replay_s: 0.0,
-        complete: recording.complete,
+        complete: false,
     };
-    let t0_ns = recording.cycles.first().map_or(0, |c| c.1.time_ns);
+    let mut stream = recording.cycles()?;
     let run_started = Instant::now();
-    for (index, (input, state)) in recording.cycles.iter().enumerate() {
+    // A reader thread decompresses and decodes ahead (on another CPU), so that the
+    // replaying thread runs the controller only.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<CycleResult>(READ_AHEAD);
+    let (driven, complete) = std::thread::scope(|scope| {
+        let reader = scope.spawn(move || {
+            while let Some(record) = stream.next_cycle() {
+                let failed = record.is_err();
+                if tx.send(record).is_err() || failed {
+                    break;
+                }
+            }
+            stream.complete()
+        });
+        let driven = drive(
+            recording,
+            options,
+            &mut thread,
+            &mut report,
+            rx,
+            run_started,
+            &mut sink,
+        );
+        (driven, reader.join().unwrap_or(false))
+    });
+    driven?;
+    report.complete = complete;
+    report.replay_s = run_started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// Records read ahead by the reader thread.
+const READ_AHEAD: usize = 256;
+
+type CycleResult = Result<Box<(CycleInput, FixtureState)>, crate::record::ExportError>;
+
+/// Replays the records from `records` into `thread`, filling `report`.
+fn drive(
+    recording: &Recording,
+    options: &ReplayOptions,
+    thread: &mut ControlThread,
+    report: &mut ReplayReport,
+    records: std::sync::mpsc::Receiver<CycleResult>,
+    run_started: Instant,
+    sink: &mut impl FnMut(&Published),
+) -> Result<(), ReplayError> {
+    let differ = StateDiffer::new();
+    let mut t0_ns = None;
+    let mut stopped = false;
+    for record in records {
+        let record = record.map_err(|e| ReplayError::Format {
+            path: recording.path.clone(),
+            message: e.to_string(),
+        })?;
+        let (input, state) = &*record;
+        let index = report.recorded;
+        report.recorded += 1;
+        let t0 = *t0_ns.get_or_insert(state.time_ns);
+        report.recorded_s = state.time_ns.saturating_sub(t0) as f64 * 1e-9;
+        if stopped {
+            continue; // counting the rest of the file
+        }
         let expected_cycle = index as u64;
         if input.cycle != expected_cycle {
             return Err(ReplayError::Gap {
@@ -135,7 +194,7 @@ pub fn replay(
             });
         }
         if let Some(speed) = options.speed {
-            pace(run_started, state.time_ns.saturating_sub(t0_ns), speed);
+            pace(run_started, state.time_ns.saturating_sub(t0), speed);
         }
         let loop_input = recorded_input(input).map_err(|message| ReplayError::Format {
             path: recording.path.clone(),
@@ -169,13 +228,10 @@ pub fn replay(
                     field: d,
                 });
             }
-            if options.stop_at_first {
-                break;
-            }
+            stopped = options.stop_at_first;
         }
     }
-    report.replay_s = run_started.elapsed().as_secs_f64();
-    Ok(report)
+    Ok(())
 }
 
 /// Sleeps until `offset_ns` of recorded time, at `speed`, has passed since `start`.
