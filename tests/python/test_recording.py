@@ -41,7 +41,8 @@ def test_every_cycle_is_on_the_cycle_channel_in_order(recording):
     with open(path, "rb") as f:
         reader = mcap_reader.make_reader(f)
         seqs = []
-        for schema, channel, message in reader.iter_messages():
+        # The Foxglove view's channels are checked in test_foxglove.py.
+        for schema, channel, message in reader.iter_messages(topics=["/vf/cycle"]):
             assert channel.topic == "/vf/cycle"
             assert schema.name == "vf.RecordedCycle.v1"
             assert channel.message_encoding == "vf-repr-c-le"

@@ -12,10 +12,12 @@
 //! | [`daemon`] | the control and IO threads, the lease and safety policy, start and stop |
 //! | [`operator`] | `vfd operator`: the simulated operator as a client process |
 //! | [`record`] | recording every cycle to MCAP, off the control thread |
+//! | [`view`] | the Foxglove view: scene, frames and scalars in the recording and live (WebSocket) |
 
 pub mod daemon;
 pub mod ipc;
 pub mod operator;
 pub mod record;
 pub mod rt;
+pub mod view;
 pub mod wire;

@@ -55,6 +55,19 @@ fn a_recorded_run_has_every_cycle_the_scene_and_an_index() {
         .expect("the cycle channel");
     let schema = channel.schema.as_ref().expect("a schema");
     assert_eq!(schema.name, "vf.RecordedCycle.v1");
+    for (topic, schema) in [
+        ("/vf/scene", "foxglove.SceneUpdate"),
+        ("/vf/fixture", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/vf/scalars", "vf.Scalars"),
+    ] {
+        let c = summary
+            .channels
+            .values()
+            .find(|c| c.topic == topic)
+            .unwrap_or_else(|| panic!("the view's channel {topic}"));
+        assert_eq!(c.schema.as_ref().map(|s| s.name.as_str()), Some(schema));
+    }
     let attachment = summary
         .attachment_indexes
         .iter()
@@ -76,7 +89,9 @@ fn a_recorded_run_has_every_cycle_the_scene_and_an_index() {
     let mut n = 0u64;
     for m in mcap::MessageStream::new(&bytes).expect("stream") {
         let m = m.expect("message");
-        assert_eq!(m.channel.topic, "/vf/cycle");
+        if m.channel.topic != "/vf/cycle" {
+            continue; // the Foxglove view's channels (tests/python/test_foxglove.py)
+        }
         assert_eq!(m.data.len(), input_len + state_len);
         let (input, state) = m.data.split_at(input_len);
         assert_eq!(u32_at(input, 0), CYCLE_INPUT_VERSION);
@@ -125,6 +140,9 @@ fn a_recording_killed_with_sigkill_reads_back_to_its_last_complete_chunk() {
         let Ok(m) = m else {
             break; // the unfinished tail
         };
+        if m.channel.topic != "/vf/cycle" {
+            continue;
+        }
         let state = &m.data[size_of::<CycleInput>()..];
         let s = u64_at(state, 8);
         assert!(s > seq, "in order");

@@ -21,6 +21,7 @@ use crate::rt::{
 };
 
 use crate::record::{RecordSummary, Recorder};
+use crate::view::{SceneView, ViewError};
 
 use super::backend::DaemonBackend;
 use super::config::{BackendKind, ConfigError, DaemonConfig};
@@ -54,6 +55,9 @@ pub enum DaemonError {
     /// A thread could not be started.
     #[error("starting the {0} thread failed")]
     Thread(&'static str),
+    /// The Foxglove view could not be set up (the live server's address, ...).
+    #[error(transparent)]
+    View(#[from] ViewError),
 }
 
 /// The scene of a daemon run: the ground truth (the simulator's anatomy) and the
@@ -218,10 +222,18 @@ impl Daemon {
             .map_err(|e| DaemonError::Controller(e.to_string()))?;
         let stop = Arc::new(AtomicBool::new(false));
         let control_done = Arc::new(AtomicBool::new(false));
+        // The Foxglove view (src/view) of the controller's scene, for the file and
+        // the live server.
+        let view = if config.record.is_some() {
+            Some(Arc::new(SceneView::new(&control)?))
+        } else {
+            None
+        };
         let (recorder, recorder_in) = match &config.record {
             Some(path) => {
-                let (r, p) = Recorder::start(path, &config.scene, run_metadata(config, &prefix))
-                    .map_err(|e| DaemonError::Scene(e.to_string()))?;
+                let (r, p) =
+                    Recorder::start(path, &config.scene, run_metadata(config, &prefix), view)
+                        .map_err(|e| DaemonError::Scene(e.to_string()))?;
                 (Some(r), Some(p))
             }
             None => (None, None),

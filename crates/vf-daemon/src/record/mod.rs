@@ -11,14 +11,20 @@
 //! Channels: `/vf/cycle`, schema `vf.RecordedCycle.v1`, message encoding
 //! `vf-repr-c-le`: the bytes of [`CycleInput`] followed by those of
 //! [`FixtureState`](crate::wire::FixtureState), little-endian, as their `#[repr(C)]`
-//! layouts (`docs/ipc.md` for the state; [`CycleInput`] below). Attachments: the scene
-//! file as given (`scene.toml`). Metadata `vfd`: the run's settings and versions.
+//! layouts (`docs/ipc.md` for the state; [`CycleInput`] below). Next to it, when the
+//! daemon passes a [`SceneView`](crate::view::SceneView), the Foxglove view's channels
+//! ([`crate::view`]: `/vf/scene`, `/vf/fixture`, `/tf`, `/vf/scalars`), written by the
+//! same recorder thread from the same records, so that the file opens in Foxglove with
+//! the anatomy, the tool, the constraints, the frames and plottable scalars.
+//! Attachments: the scene file as given (`scene.toml`). Metadata `vfd`: the run's
+//! settings and versions.
 //!
 //! # Decisions
 //!
 //! * **Raw records for replay.** The cycle channel carries the exact bytes the
 //!   control thread produced, so that a replay can compare bit for bit; the Foxglove
-//!   channels (scene update, transforms, scalars) are derived views, added next.
+//!   channels (scene update, transforms, scalars) are derived views of them
+//!   ([`crate::view`]), recomputable from `/vf/cycle` and the scene.
 //! * **The IO thread copies, the control thread does not.** The control thread's work
 //!   is unchanged with recording on; the IO thread, not real-time, pushes a copy of
 //!   each record it publishes into the recorder's ring and never waits on it (a full

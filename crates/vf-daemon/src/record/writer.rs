@@ -14,6 +14,7 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 
 use crate::daemon::Published;
 use crate::rt::{Consumer, Producer, spsc_ring};
+use crate::view::{SceneView, ViewChannels};
 use crate::wire::FixtureState;
 
 use super::cycle::CycleInput;
@@ -76,11 +77,14 @@ pub struct Recorder {
 impl Recorder {
     /// Creates `path`, writes the header, the scene file as an attachment and the
     /// run's metadata, and starts the recorder thread; returns it and the producer
-    /// end the IO thread pushes records into.
+    /// end the IO thread pushes records into. With `view`, the file also gets the
+    /// Foxglove channels of [`crate::view`] (the scene, the tool and constraints, the
+    /// frames, the scalars), built on the recorder thread.
     pub fn start(
         path: &Path,
         scene_file: &Path,
         metadata: BTreeMap<String, String>,
+        view: Option<Arc<SceneView>>,
     ) -> Result<(Self, Producer<Published>), RecorderError> {
         let err = |e: &dyn std::fmt::Display| RecorderError::Io {
             path: path.to_owned(),
@@ -116,13 +120,18 @@ impl Recorder {
         let channel = w
             .add_channel(schema, CYCLE_TOPIC, "vf-repr-c-le", &BTreeMap::new())
             .map_err(|e| err(&e))?;
+        // The Foxglove view's channels (src/view).
+        let view = view
+            .map(|v| ViewChannels::register(&mut w, v))
+            .transpose()
+            .map_err(|e| err(&e))?;
         let (producer, consumer) = spsc_ring::<Published>(RECORDER_RING).map_err(|e| err(&e))?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
         let out = path.to_owned();
         let thread = std::thread::Builder::new()
             .name("vfd-record".into())
-            .spawn(move || record_main(w, channel, consumer, &flag, out))
+            .spawn(move || record_main(w, channel, view, consumer, &flag, out))
             .map_err(|e| err(&e))?;
         Ok((
             Self {
@@ -156,6 +165,7 @@ impl Drop for Recorder {
 fn record_main(
     mut w: Writer<BufWriter<File>>,
     channel: u16,
+    mut view: Option<ViewChannels>,
     mut records: Consumer<Published>,
     stop: &AtomicBool,
     path: PathBuf,
@@ -179,14 +189,20 @@ fn record_main(
                 log_time: r.state.time_ns,
                 publish_time: r.state.time_ns,
             };
-            w.write_to_known_channel(&header, &buf)
+            let cycle = w.write_to_known_channel(&header, &buf);
+            let view = view.as_mut().map_or(Ok(()), |v| v.write(&mut w, r));
+            (cycle, view)
         }) {
             wrote = true;
-            match result {
+            let (cycle, view) = result;
+            match cycle {
                 Ok(()) => summary.cycles += 1,
                 Err(e) => {
                     summary.error.get_or_insert(e.to_string());
                 }
+            }
+            if let Err(e) = view {
+                summary.error.get_or_insert(format!("view: {e}"));
             }
         }
         summary.dropped = records.dropped();

@@ -1,0 +1,233 @@
+"""The Foxglove view of `vfd run`, read with independent tools.
+
+* The recording (`--record F.mcap`) read with the official `mcap` package and
+  `mcap-protobuf-support`: every channel decodes, with the Foxglove schema names; each
+  anatomy mesh is the scene's mesh file (triangle count and vertices, read here from the
+  STL with a reader of our own, in the CT frame, metres); the recorded transforms
+  `robot -> ... -> tool` compose to the tip pose the raw `/vf/cycle` record holds at the
+  same time stamp (decoded with docs/ipc.md's ctypes declarations); `robot -> ct` maps the
+  scene file's CT fiducials onto its robot fiducials (a registration); the scalars' tip
+  error is the raw state's.
+"""
+
+import json
+import math
+import os
+import pathlib
+import struct
+import subprocess
+import sys
+import tempfile
+import tomllib
+
+import numpy as np
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+VFD = os.environ.get("VFD_BIN", str(REPO / "target" / "release" / "vfd"))
+SCENE = REPO / "assets" / "scenes" / "nasal_phantom.toml"
+
+sys.path.insert(0, str(REPO / "tests" / "python_ipc"))
+from _docblocks import block  # noqa: E402
+
+DECL: dict = {}
+exec(compile(block("vf_ipc ctypes declarations"), str(REPO / "docs" / "ipc.md"), "exec"), DECL)
+FixtureState = DECL["FixtureState"]
+CYCLE_INPUT_BYTES = 256
+
+
+def need_vfd():
+    if not os.path.exists(VFD):
+        pytest.skip(f"vfd not built at {VFD} (set VFD_BIN)")
+
+
+# ---------------------------------------------------------------- independent oracles
+
+def scene_meshes():
+    """Each anatomy entry of the bundled scene: name, critical, and its triangles in the
+    CT frame (metres) read from its binary STL, degenerate ones left out."""
+    scene = tomllib.loads(SCENE.read_text())
+    unit = {"mm": 1e-3, "m": 1.0}[scene["unit"]]
+    out = []
+    for entry in scene["anatomy"]:
+        assert "transform" not in entry, "the oracle reads meshes given in the CT frame"
+        path = (SCENE.parent / entry["file"]).resolve()
+        data = path.read_bytes()
+        n, = struct.unpack_from("<I", data, 80)
+        assert len(data) == 84 + 50 * n, "a binary STL"
+        tris = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
+                                                   ("a", "<u2")]), count=n, offset=84)
+        v = tris["v"].astype(np.float64) * unit
+        area = np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+        out.append((entry["name"], entry.get("critical", False), v[area > 0]))
+    return out, scene
+
+
+def quat_matrix(x, y, z, w):
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def transform_matrix(t):
+    m = np.eye(4)
+    m[:3, :3] = quat_matrix(t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)
+    m[:3, 3] = [t.translation.x, t.translation.y, t.translation.z]
+    return m
+
+
+def compose_to(transforms, child, root="robot"):
+    """The pose of `child` in `root`, walking up through the parents."""
+    parent_of = {t.child_frame_id: t for t in transforms}
+    assert len(parent_of) == len(transforms), "one parent per frame"
+    m = np.eye(4)
+    frame = child
+    while frame != root:
+        t = parent_of[frame]
+        m = transform_matrix(t) @ m
+        frame = t.parent_frame_id
+    return m
+
+
+def check_meshes(entities, meshes):
+    """Every anatomy mesh is an entity of the scene's triangles (shared vertices)."""
+    by_id = {e.id: e for e in entities}
+    for name, critical, tris in meshes:
+        e = by_id[f"anatomy/{name}"]
+        assert e.frame_id == "ct"
+        prim = e.triangles[0]
+        assert len(prim.indices) == 3 * len(tris), name
+        pts = np.array([[p.x, p.y, p.z] for p in prim.points])
+        got = pts[np.array(prim.indices).reshape(-1, 3)]
+        assert np.abs(got - tris).max() < 1e-9, "the mesh file's triangles, CT frame, m"
+        colour = prim.color
+        assert (colour.r > 0.8 and colour.g < 0.3) == critical, "critical ones red"
+        assert 0 < colour.a < 1, "semi-transparent"
+    assert "path" in by_id and len(by_id["path"].lines[0].points) > 10
+
+
+# ---------------------------------------------------------------- the recording
+
+@pytest.fixture(scope="module")
+def recording():
+    need_vfd()
+    pytest.importorskip("mcap_protobuf.decoder")
+    out = pathlib.Path(tempfile.mkdtemp()) / "fox.mcap"
+    prefix = f"vf/pyfox-{os.getpid()}/"
+    proc = subprocess.run(
+        [VFD, "run", "--robot", "kinematic", "--no-realtime", "--duration", "2",
+         "--prefix", prefix, "--record", str(out)],
+        capture_output=True, text=True, timeout=180,
+    )
+    assert proc.returncode == 0, proc.stderr
+    from mcap.decoder import DecoderFactory as BaseFactory
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    class OwnFactory(BaseFactory):
+        """The raw cycle records as bytes (decoded below), the scalars as JSON."""
+
+        def decoder_for(self, message_encoding, schema):
+            if message_encoding == "vf-repr-c-le":
+                return bytes
+            if message_encoding == "json" and schema.encoding == "jsonschema":
+                return lambda data: json.loads(data)
+            return None
+    messages = {}
+    schemas = {}
+    with open(out, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory(), OwnFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            schemas[channel.topic] = (schema.name, schema.encoding, channel.message_encoding)
+            messages.setdefault(channel.topic, []).append((message.log_time, decoded))
+    yield schemas, messages
+    out.unlink(missing_ok=True)
+
+
+def test_every_channel_decodes_with_its_schema(recording):
+    schemas, messages = recording
+    assert schemas == {
+        "/vf/cycle": ("vf.RecordedCycle.v1", "vf-repr-c-le", "vf-repr-c-le"),
+        "/vf/scene": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
+        "/vf/fixture": ("foxglove.SceneUpdate", "protobuf", "protobuf"),
+        "/tf": ("foxglove.FrameTransforms", "protobuf", "protobuf"),
+        "/vf/scalars": ("vf.Scalars", "jsonschema", "json"),
+    }
+    cycles = len(messages["/vf/cycle"])
+    assert cycles >= 1900
+    assert len(messages["/vf/scene"]) == 1, "the static scene once"
+    assert len(messages["/vf/scalars"]) == cycles, "scalars every cycle"
+    # The 3-D channels every 20 ms of record time.
+    span_s = (messages["/vf/cycle"][-1][0] - messages["/vf/cycle"][0][0]) * 1e-9
+    for topic in ("/vf/fixture", "/tf"):
+        n = len(messages[topic])
+        assert abs(n - span_s / 0.02) <= 3, (topic, n, span_s)
+    tool = messages["/vf/fixture"][0][1].entities[0]
+    assert tool.id == "tool" and tool.frame_id == "tool" and len(tool.cylinders) == 2
+
+
+def test_the_meshes_are_the_scenes_mesh_files(recording):
+    _, messages = recording
+    meshes, _ = scene_meshes()
+    (_, scene), = messages["/vf/scene"]
+    check_meshes(scene.entities, meshes)
+
+
+def raw_states(messages):
+    out = {}
+    for t, data in messages["/vf/cycle"]:
+        s = FixtureState.from_buffer_copy(bytes(data)[CYCLE_INPUT_BYTES:])
+        out[t] = s
+    return out
+
+
+def test_the_transforms_compose_to_the_recorded_tip_pose(recording):
+    _, messages = recording
+    states = raw_states(messages)
+    checked = 0
+    for t, tf in messages["/tf"]:
+        s = states[t]
+        m = compose_to(tf.transforms, "tool")
+        p = np.array(s.tip_position_robot_m[:])
+        r = quat_matrix(*s.tip_orientation_robot_xyzw[:])
+        assert np.abs(m[:3, 3] - p).max() < 1e-9
+        assert np.abs(m[:3, :3] - r).max() < 1e-9
+        stamp = tf.transforms[0].timestamp
+        assert stamp.seconds * 10**9 + stamp.nanos == t
+        checked += 1
+    assert checked >= 90
+
+
+def test_robot_to_ct_is_a_registration_of_the_scenes_fiducials(recording):
+    _, messages = recording
+    _, scene = scene_meshes()
+    unit = {"mm": 1e-3, "m": 1.0}[scene["unit"]]
+    fid = scene["registration"]["fiducials"]
+    ct = np.array(fid["ct"]) * unit
+    robot = np.array(fid["robot"]) * unit
+    m = compose_to(messages["/tf"][0][1].transforms, "ct")
+    mapped = ct @ m[:3, :3].T + m[:3, 3]
+    rms = math.sqrt(((mapped - robot) ** 2).sum(axis=1).mean())
+    assert rms < 1e-3, f"fiducials {rms * 1e3:.3f} mm RMS apart"
+
+
+def test_the_scalars_are_the_raw_states(recording):
+    _, messages = recording
+    states = raw_states(messages)
+    for t, row in messages["/vf/scalars"]:
+        s = states[t]
+        assert row["seq"] == s.seq
+        if math.isnan(s.tip_error_m):
+            assert row["tip_error_m"] is None
+        else:
+            assert row["tip_error_m"] == s.tip_error_m
+        pairs = [s.contacts[i] for i in range(s.pair_count)]
+        if pairs:
+            assert row["clearance_m"] == min(c.clearance_m for c in pairs)
+        else:
+            assert row["clearance_m"] is None
+        assert row["compute_us"] == pytest.approx(s.timing.compute_ns * 1e-3)
