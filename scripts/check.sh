@@ -45,7 +45,7 @@ if [ "${VF_SKIP_INSTALL:-0}" != 1 ]; then
     if [ ! -x .venv/bin/python ]; then
         python3 -m venv .venv
     fi
-    if ! .venv/bin/python -c 'import numpy, scipy, pinocchio, pytest, iceoryx2, mcap, mcap_protobuf, google.protobuf' >/dev/null 2>&1; then
+    if ! .venv/bin/python -c 'import numpy, scipy, pinocchio, pytest, iceoryx2, mcap, mcap_protobuf, google.protobuf, websockets' >/dev/null 2>&1; then
         .venv/bin/python -m pip install --quiet --upgrade pip
         .venv/bin/python -m pip install --quiet -r requirements-dev.txt
     fi

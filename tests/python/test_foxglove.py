@@ -8,16 +8,26 @@
   same time stamp (decoded with docs/ipc.md's ctypes declarations); `robot -> ct` maps the
   scene file's CT fiducials onto its robot fiducials (a registration); the scalars' tip
   error is the raw state's.
+* The live view (`--foxglove ADDR`) read with the `websockets` package and protobuf
+  classes built from the schemas the server advertises: a viewer that connects late gets
+  the static scene on subscribing, and the state channels stream; a second viewer that
+  subscribes and never reads does not slow the control loop (no record lost between the
+  control, IO and live threads, every cycle run).
 """
 
+import asyncio
+import base64
 import json
 import math
 import os
 import pathlib
+import socket
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 import tomllib
 
 import numpy as np
@@ -231,3 +241,166 @@ def test_the_scalars_are_the_raw_states(recording):
         else:
             assert row["clearance_m"] is None
         assert row["compute_us"] == pytest.approx(s.timing.compute_ns * 1e-3)
+
+
+# ---------------------------------------------------------------- the live view
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def message_classes(channels):
+    """Protobuf classes built from the advertised schemas (base64 FileDescriptorSets)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    classes = {}
+    for ch in channels:
+        if ch["encoding"] != "protobuf":
+            continue
+        fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(ch["schema"]))
+        pool = descriptor_pool.DescriptorPool()
+        pending = list(fds.file)
+        added = set()
+        while pending:
+            ready = [f for f in pending if all(d in added for d in f.dependency)]
+            assert ready, "the descriptor set holds every dependency"
+            for f in ready:
+                pool.Add(f)
+                added.add(f.name)
+                pending.remove(f)
+        classes[ch["id"]] = message_factory.GetMessageClass(
+            pool.FindMessageTypeByName(ch["schemaName"]))
+    return classes
+
+
+async def live_session(uri, seconds):
+    from websockets.asyncio.client import connect
+    # The crate's server speaks foxglove.websocket.v1 under its current name
+    # foxglove.sdk.v1 (the same messages); offer both.
+    protocols = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+
+    async def handshake(ws):
+        info = json.loads(await ws.recv())
+        assert info["op"] == "serverInfo"
+        channels = []
+        while not {c["topic"] for c in channels} >= {"/vf/scene", "/vf/fixture", "/tf",
+                                                    "/vf/scalars"}:
+            msg = json.loads(await ws.recv())
+            if msg["op"] == "advertise":
+                channels += msg["channels"]
+        sub = {"op": "subscribe",
+               "subscriptions": [{"id": 100 + i, "channelId": c["id"]}
+                                 for i, c in enumerate(channels)]}
+        await ws.send(json.dumps(sub))
+        return info, channels, {100 + i: c for i, c in enumerate(channels)}
+
+    # A viewer that subscribes to everything and then never reads again: a socket
+    # with a small receive buffer, and a client that stops reading after one frame.
+    host, port = uri.removeprefix("ws://").rsplit(":", 1)
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect((host, int(port)))
+    dead = await connect(uri, sock=sock, subprotocols=protocols, max_size=None, max_queue=1)
+    await handshake(dead)
+    async with connect(uri, subprotocols=protocols, max_size=None) as ws:
+        assert ws.subprotocol in protocols
+        info, channels, by_sub = await handshake(ws)
+        classes = message_classes(channels)
+        got = {}
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                frame = await asyncio.wait_for(ws.recv(), timeout=1.0)
+            except asyncio.TimeoutError:
+                continue
+            if isinstance(frame, str):
+                continue
+            assert frame[0] == 1, "message data"
+            sub_id, stamp = struct.unpack_from("<IQ", frame, 1)
+            ch = by_sub[sub_id]
+            payload = frame[13:]
+            if ch["encoding"] == "json":
+                decoded = json.loads(payload)
+            else:
+                decoded = classes[ch["id"]].FromString(payload)
+            got.setdefault(ch["topic"], []).append((stamp, decoded))
+    # What the dead viewer gets when it reads again: its queue kept the newest
+    # messages and dropped older ones (gaps in the cycle sequence).
+    dead_seqs = []
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        try:
+            frame = await asyncio.wait_for(dead.recv(), timeout=0.5)
+        except (asyncio.TimeoutError, Exception):
+            break
+        if isinstance(frame, bytes) and frame[13:14] == b"{":
+            dead_seqs.append(json.loads(frame[13:])["seq"])
+    await dead.close()
+    return info, channels, got, ws.subprotocol, dead_seqs
+
+
+def test_live_view_streams_the_scene_and_the_state_and_a_dead_viewer_costs_nothing():
+    need_vfd()
+    pytest.importorskip("websockets")
+    pytest.importorskip("google.protobuf")
+    port = free_port()
+    prefix = f"vf/pyfoxlive-{os.getpid()}/"
+    proc = subprocess.Popen(
+        [VFD, "run", "--robot", "kinematic", "--no-realtime", "--duration", "6",
+         "--prefix", prefix, "--foxglove", f"127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    lines = []
+    ready = threading.Event()
+
+    def read_stdout():
+        for line in proc.stdout:
+            lines.append(line)
+            if "foxglove: live view on" in line:
+                ready.set()
+
+    reader = threading.Thread(target=read_stdout, daemon=True)
+    reader.start()
+    try:
+        assert ready.wait(60), "".join(lines) + proc.stderr.read()
+        addr = next(l for l in lines if "live view on" in l).split("ws://")[1].split()[0]
+        assert addr == f"127.0.0.1:{port}"
+        time.sleep(1.0)  # connect late: the scene must still come
+        info, channels, got, subprotocol, dead_seqs = asyncio.run(live_session(f"ws://{addr}", 2.5))
+        assert proc.wait(timeout=60) == 0, proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reader.join(timeout=5)
+    out = "".join(lines)
+    assert subprotocol == "foxglove.sdk.v1"
+    print(f"dead viewer: {len(dead_seqs)} scalars after it read again, "
+          f"{sum(1 for a, b in zip(dead_seqs, dead_seqs[1:]) if b != a + 1)} gaps; "
+          f"live viewer: {len(got['/vf/scalars'])} scalars")
+    schema_names = {c["topic"]: c["schemaName"] for c in channels}
+    assert schema_names == {"/vf/scene": "foxglove.SceneUpdate",
+                            "/vf/fixture": "foxglove.SceneUpdate",
+                            "/tf": "foxglove.FrameTransforms",
+                            "/vf/scalars": "vf.Scalars"}
+    gaps = sum(1 for a, b in zip(dead_seqs, dead_seqs[1:]) if b != a + 1)
+    assert gaps >= 1, "the stalled viewer's queue dropped its oldest messages"
+    meshes, _ = scene_meshes()
+    assert len(got["/vf/scene"]) == 1, "the static scene once, on subscribing"
+    check_meshes(got["/vf/scene"][0][1].entities, meshes)
+    scalars = got["/vf/scalars"]
+    assert len(scalars) > 500, "state messages stream"
+    seqs = [row["seq"] for _, row in scalars]
+    assert seqs == sorted(seqs)
+    assert all(row["seq"] for _, row in scalars)
+    assert len(got["/tf"]) > 20 and len(got["/vf/fixture"]) > 20
+    tf = got["/tf"][-1][1]
+    assert {t.child_frame_id for t in tf.transforms} >= {"ct", "tool"}
+    # The dead viewer did not slow the loop: every cycle of the 6 s ran, the control
+    # thread's hand-off lost nothing, the IO thread published every record, and the
+    # live thread was handed every one.
+    cycles = int(out.split("IO: ")[1].split()[0])
+    assert cycles == 6000, out
+    assert "records lost 0" in out, out
+    live = out.split("  foxglove: ")[1].split("\n")[0]
+    assert live == "6000 records published, 0 dropped", out

@@ -6,7 +6,7 @@
 //!         [--command-timeout S] [--lease-timeout S] [--measurement-timeout S]
 //!         [--max-force N] [--max-deflection D] [--priority 1..99] [--cpu N]
 //!         [--lock-memory] [--no-realtime] [--seed N] [--duration S] [--measure]
-//!         [--record FILE.mcap] [--busy-wait]
+//!         [--record FILE.mcap] [--foxglove [ADDR]] [--busy-wait]
 //!         [--with-operator [--subject N] [--operator-time-limit S]]
 //! vfd operator [scene.toml] [--mode hands-on|teleop] [--subject N] [--rate HZ]
 //!         [--seed N] [--prefix P] [--time-limit S]
@@ -20,6 +20,7 @@
 //! `docs/daemon.md`.
 
 use std::io::{IsTerminal, Write};
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode};
 use std::sync::Arc;
@@ -34,6 +35,7 @@ use vf_daemon::daemon::{
 };
 use vf_daemon::operator::{OperatorConfig, run_operator};
 use vf_daemon::rt::RtSettings;
+use vf_daemon::view::DEFAULT_LIVE_ADDR;
 use vf_daemon::wire::{HoldCode, LimiterCode, SafetyCode};
 
 fn bundled_scene() -> PathBuf {
@@ -79,7 +81,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
     let mut subject = 9;
     let mut operator_time_limit_s = 300.0;
     let mut measure = false;
-    let mut it = args.iter();
+    let mut it = args.iter().peekable();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--rate" => c.rate_hz = number(value(&mut it, a)?, a)?,
@@ -124,6 +126,19 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--duration" => c.duration_s = Some(number(value(&mut it, a)?, a)?),
             "--measure" => measure = true,
             "--record" => c.record = Some(PathBuf::from(value(&mut it, a)?)),
+            "--foxglove" => {
+                // An address is optional: the next argument is one if it parses as
+                // host:port (a scene file does not).
+                let given = it.peek().and_then(|s| s.parse::<SocketAddr>().ok());
+                if given.is_some() {
+                    it.next();
+                }
+                c.foxglove = Some(given.unwrap_or_else(|| {
+                    DEFAULT_LIVE_ADDR
+                        .parse()
+                        .expect("the default address parses")
+                }));
+            }
             "--with-operator" => with_operator = true,
             "--subject" => subject = number(value(&mut it, a)?, a)?,
             "--operator-time-limit" => operator_time_limit_s = number(value(&mut it, a)?, a)?,
@@ -367,6 +382,11 @@ fn cmd_run(args: RunArgs) -> ExitCode {
         }
     };
     print_header(daemon.info(), daemon.prefix(), &args.config);
+    if let Some(addr) = daemon.foxglove_addr() {
+        println!(
+            "foxglove: live view on ws://{addr} (Foxglove WebSocket protocol, foxglove.sdk.v1)"
+        );
+    }
     for w in daemon.rt_warnings() {
         eprintln!("vfd: warning: {w}");
     }
@@ -435,6 +455,12 @@ fn cmd_run(args: RunArgs) -> ExitCode {
             r.error
                 .as_ref()
                 .map_or(String::new(), |e| format!(", error: {e}"))
+        );
+    }
+    if let Some(l) = &outcome.live {
+        println!(
+            "  foxglove: {} records published, {} dropped",
+            l.published, l.dropped
         );
     }
     if operator_stopped {

@@ -1,6 +1,7 @@
 //! The daemon's configuration: what `vfd run` takes on its command line, checked
 //! before anything starts.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use vf_core::controller::QpBackend;
@@ -81,6 +82,10 @@ pub struct DaemonConfig {
     pub measure_cycles: usize,
     /// Record every cycle to this MCAP file (`None`: no recording).
     pub record: Option<PathBuf>,
+    /// Serve the live Foxglove view (`foxglove.websocket.v1`, [`crate::view`]) on this
+    /// address (`None`: no live view; port 0: any free port). `vfd run --foxglove`
+    /// alone means [`crate::view::DEFAULT_LIVE_ADDR`].
+    pub foxglove: Option<SocketAddr>,
     /// The control thread spins between cycles instead of sleeping (its CPU never
     /// idles): for a CPU of its own, where an idle CPU would lose its caches (on a
     /// virtual machine above all). Default off.
@@ -108,6 +113,7 @@ impl DaemonConfig {
             duration_s: None,
             measure_cycles: 0,
             record: None,
+            foxglove: None,
             busy_wait: false,
         }
     }

@@ -32,6 +32,8 @@ pub struct IoPorts {
     pub records: Consumer<Published>,
     /// To the recorder, when recording: a copy of every record published.
     pub recorder: Option<Producer<Published>>,
+    /// To the live Foxglove view, when serving one: a copy of every record published.
+    pub live: Option<Producer<Published>>,
 }
 
 /// What the IO thread did.
@@ -62,6 +64,7 @@ pub fn run_io(
         mut hand,
         mut records,
         mut recorder,
+        mut live,
     } = io;
     let mut summary = IoSummary::default();
     let mut last_intent = *session.intent();
@@ -75,6 +78,10 @@ pub fn run_io(
             if let Some(rec) = &mut recorder {
                 // Never waits: a full recorder ring drops the copy (counted there).
                 let _ = rec.push_ref(r);
+            }
+            if let Some(l) = &mut live {
+                // Never waits either: a full live ring drops the copy (counted there).
+                let _ = l.push_ref(r);
             }
             (
                 ports.publish_state(&r.state, &r.measured, &r.setpoint, &r.pose, &r.operating),

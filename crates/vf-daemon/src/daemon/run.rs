@@ -1,5 +1,6 @@
 //! Starting and stopping a daemon: the scene, the robot, the ports, the threads.
 
+use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,7 +22,7 @@ use crate::rt::{
 };
 
 use crate::record::{RecordSummary, Recorder};
-use crate::view::{SceneView, ViewError};
+use crate::view::{LiveSummary, LiveView, SceneView, ViewError};
 
 use super::backend::DaemonBackend;
 use super::config::{BackendKind, ConfigError, DaemonConfig};
@@ -98,6 +99,8 @@ pub struct RunOutcome {
     pub compute_ns: Vec<u32>,
     /// What the recorder wrote, when recording.
     pub record: Option<RecordSummary>,
+    /// What the live Foxglove view did, when serving one.
+    pub live: Option<LiveSummary>,
 }
 
 /// A running daemon: its threads and the summary cell.
@@ -110,6 +113,7 @@ pub struct Daemon {
     rt_warnings: Vec<String>,
     info: SceneInfo,
     recorder: Option<Recorder>,
+    live: Option<LiveView>,
 }
 
 /// What a run's scene is, for reports.
@@ -224,19 +228,30 @@ impl Daemon {
         let control_done = Arc::new(AtomicBool::new(false));
         // The Foxglove view (src/view) of the controller's scene, for the file and
         // the live server.
-        let view = if config.record.is_some() {
+        let view = if config.record.is_some() || config.foxglove.is_some() {
             Some(Arc::new(SceneView::new(&control)?))
         } else {
             None
         };
         let (recorder, recorder_in) = match &config.record {
             Some(path) => {
-                let (r, p) =
-                    Recorder::start(path, &config.scene, run_metadata(config, &prefix), view)
-                        .map_err(|e| DaemonError::Scene(e.to_string()))?;
+                let (r, p) = Recorder::start(
+                    path,
+                    &config.scene,
+                    run_metadata(config, &prefix),
+                    view.clone(),
+                )
+                .map_err(|e| DaemonError::Scene(e.to_string()))?;
                 (Some(r), Some(p))
             }
             None => (None, None),
+        };
+        let (live, live_in) = match (config.foxglove, view) {
+            (Some(addr), Some(view)) => {
+                let (l, p) = LiveView::start(addr, view)?;
+                (Some(l), Some(p))
+            }
+            _ => (None, None),
         };
 
         let io = {
@@ -248,6 +263,7 @@ impl Daemon {
                 hand: hand_w,
                 records: out_c,
                 recorder: recorder_in,
+                live: live_in,
             };
             std::thread::Builder::new()
                 .name("vfd-io".into())
@@ -300,6 +316,7 @@ impl Daemon {
             rt_warnings,
             info,
             recorder,
+            live,
         })
     }
 
@@ -311,6 +328,11 @@ impl Daemon {
     /// One line per real-time setting that could not be applied.
     pub fn rt_warnings(&self) -> &[String] {
         &self.rt_warnings
+    }
+
+    /// The address the live Foxglove view serves on, when it runs.
+    pub fn foxglove_addr(&self) -> Option<SocketAddr> {
+        self.live.as_ref().map(LiveView::local_addr)
     }
 
     /// The scene of the run.
@@ -347,11 +369,13 @@ impl Daemon {
             .and_then(|h| h.join().ok())
             .unwrap_or_default();
         let record = self.recorder.take().map(Recorder::finish);
+        let live = self.live.take().map(LiveView::finish);
         RunOutcome {
             summary,
             io,
             compute_ns,
             record,
+            live,
         }
     }
 }

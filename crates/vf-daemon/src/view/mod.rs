@@ -91,6 +91,7 @@
 mod cycle;
 mod file;
 mod frames;
+mod live;
 pub mod scalars;
 mod scene;
 
@@ -100,6 +101,9 @@ pub use cycle::{
 };
 pub use file::ViewChannels;
 pub use frames::{CT_FRAME, ROBOT_FRAME, TOOL_FRAME, frame_transforms, link_frame_names};
+pub use live::{
+    CLIENT_BACKLOG, DEFAULT_LIVE_ADDR, LIVE_RING, LivePublisher, LiveSummary, LiveView,
+};
 pub use scalars::{SCALARS_SCHEMA_NAME, SCALARS_TOPIC};
 pub use scene::{MeshView, PATH_STEP_M, SceneView};
 
