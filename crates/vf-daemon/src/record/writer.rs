@@ -190,7 +190,7 @@ fn record_main(
                 publish_time: r.state.time_ns,
             };
             let cycle = w.write_to_known_channel(&header, &buf);
-            let view = view.as_mut().map_or(Ok(()), |v| v.write(&mut w, r));
+            let view = view.as_mut().map_or(Ok(()), |v| v.write(&mut w, &r.state));
             (cycle, view)
         }) {
             wrote = true;

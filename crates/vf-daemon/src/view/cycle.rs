@@ -12,7 +12,6 @@ use foxglove::{Encode, Schema};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use vf_core::robot::{JointVector, KinematicsWorkspace};
 
-use crate::daemon::Published;
 use crate::wire::{ConstraintWire, FixtureState, MAX_DOF};
 
 use super::frames::{ROBOT_FRAME, TOOL_FRAME, frame_transforms, link_frame_names};
@@ -137,18 +136,17 @@ impl ViewEncoder {
         &self.view
     }
 
-    /// Emits the messages of record `r` as `(channel, log time ns, bytes)`: the static
-    /// scene (first record, when asked for), the scalars, and every
-    /// [`VIEW_PERIOD_NS`] of record time the tool, the constraints and the
-    /// transforms. Log times are the record's `time_ns`.
-    pub fn encode(&mut self, r: &Published, emit: &mut dyn FnMut(ViewTopic, u64, &[u8])) {
-        let s = &r.state;
+    /// Emits the messages of one cycle's state `s` (records in time order) as
+    /// `(channel, log time ns, bytes)`: the static scene (first record, when asked
+    /// for), the scalars, and every [`VIEW_PERIOD_NS`] of record time the tool, the
+    /// constraints and the transforms. Log times are the state's `time_ns`.
+    pub fn encode(&mut self, s: &FixtureState, emit: &mut dyn FnMut(ViewTopic, u64, &[u8])) {
         let t = s.time_ns;
         if self.scene_pending {
             self.scene_pending = false;
             emit(ViewTopic::Scene, t, self.view.static_scene_bytes());
         }
-        write_scalars(r, self.previous, &mut self.json);
+        write_scalars(s, self.previous, &mut self.json);
         emit(ViewTopic::Scalars, t, self.json.as_bytes());
         self.previous = Some((t, s.tip_position_robot_m));
         if self.next_3d_ns.is_some_and(|next| t < next) {

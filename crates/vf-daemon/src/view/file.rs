@@ -8,7 +8,7 @@ use std::sync::Arc;
 use mcap::records::MessageHeader;
 use mcap::{McapError, Writer};
 
-use crate::daemon::Published;
+use crate::wire::FixtureState;
 
 use super::cycle::{ViewEncoder, ViewTopic};
 use super::scene::SceneView;
@@ -47,16 +47,17 @@ impl ViewChannels {
         })
     }
 
-    /// Writes the view's messages of record `r` (see [`ViewEncoder::encode`]); the
-    /// first error is returned after the other messages of the record were tried.
+    /// Writes the view's messages of one cycle's state `s` (see
+    /// [`ViewEncoder::encode`]); the first error is returned after the other messages
+    /// of the record were tried.
     pub fn write<W: Write + Seek>(
         &mut self,
         w: &mut Writer<W>,
-        r: &Published,
+        s: &FixtureState,
     ) -> Result<(), McapError> {
         let mut result = Ok(());
         let (ids, counts) = (&self.ids, &mut self.counts);
-        self.encoder.encode(r, &mut |topic, time_ns, data| {
+        self.encoder.encode(s, &mut |topic, time_ns, data| {
             let k = ViewTopic::ALL
                 .iter()
                 .position(|t| *t == topic)

@@ -20,6 +20,7 @@ use foxglove::{
 
 use crate::daemon::Published;
 use crate::rt::{Consumer, Producer, spsc_ring};
+use crate::wire::FixtureState;
 
 use super::ViewError;
 use super::cycle::{ViewEncoder, ViewTopic};
@@ -29,7 +30,7 @@ use super::scene::SceneView;
 pub const DEFAULT_LIVE_ADDR: &str = "127.0.0.1:8765";
 
 /// Records the ring between the IO thread and the live thread holds (about 1 s at
-/// 1 kHz; 9.4 KB each).
+/// 1 kHz; about 10 KB each).
 pub const LIVE_RING: usize = 1024;
 
 /// Messages each client's queue holds before its oldest are dropped (about 1 s of
@@ -135,13 +136,13 @@ impl LivePublisher {
         self.published
     }
 
-    /// Logs the view's messages of record `r` to the subscribed clients (see
-    /// [`ViewEncoder::encode`]; log times are the record's `time_ns`). Never waits on
-    /// a client.
-    pub fn publish(&mut self, r: &Published) {
-        self.latest_ns.store(r.state.time_ns, Ordering::Relaxed);
+    /// Logs the view's messages of one cycle's state `s` to the subscribed clients
+    /// (see [`ViewEncoder::encode`]; log times are the state's `time_ns`). Never waits
+    /// on a client. A replay calls it with each recorded state, at its own pace.
+    pub fn publish(&mut self, s: &FixtureState) {
+        self.latest_ns.store(s.time_ns, Ordering::Relaxed);
         let channels = &self.channels;
-        self.encoder.encode(r, &mut |topic, time_ns, data| {
+        self.encoder.encode(s, &mut |topic, time_ns, data| {
             let k = ViewTopic::ALL
                 .iter()
                 .position(|t| *t == topic)
@@ -252,7 +253,7 @@ fn live_main(
     loop {
         let stopping = stop.load(Ordering::Acquire);
         let mut any = false;
-        while records.pop_with(|r| publisher.publish(r)).is_some() {
+        while records.pop_with(|r| publisher.publish(&r.state)).is_some() {
             any = true;
         }
         if stopping {
@@ -269,4 +270,30 @@ fn live_main(
     };
     publisher.stop();
     summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_publisher_on_port_zero_gets_a_port_and_publishes_without_clients() {
+        let scene = vf_core::scene::Scene::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../assets/scenes/nasal_phantom.toml"
+        ))
+        .unwrap();
+        let view = Arc::new(SceneView::new(&scene).unwrap());
+        let mut p = LivePublisher::start("127.0.0.1:0".parse().unwrap(), view).unwrap();
+        assert_ne!(p.local_addr().port(), 0);
+        assert_eq!(p.client_count(), 0);
+        let mut s = FixtureState::zeroed();
+        for k in 0..100 {
+            s.seq = k;
+            s.time_ns = 1_000_000 * k;
+            p.publish(&s);
+        }
+        assert_eq!(p.published(), 100);
+        p.stop();
+    }
 }

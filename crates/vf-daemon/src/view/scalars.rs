@@ -3,8 +3,7 @@
 
 use std::fmt::Write as _;
 
-use crate::daemon::Published;
-use crate::wire::MAX_DOF;
+use crate::wire::{FixtureState, MAX_DOF};
 
 /// The scalar channel's topic.
 pub const SCALARS_TOPIC: &str = "/vf/scalars";
@@ -153,11 +152,10 @@ pub fn scalars_schema() -> String {
     s
 }
 
-/// Writes the JSON object of record `r` into `out` (cleared first). `previous` is
-/// the previous record's time (ns) and tip position (robot frame, m), for the
-/// measured tip speed.
-pub fn write_scalars(r: &Published, previous: Option<(u64, [f64; 3])>, out: &mut String) {
-    let s = &r.state;
+/// Writes the JSON object of one cycle's state `s` into `out` (cleared first).
+/// `previous` is the previous record's time (ns) and tip position (robot frame, m),
+/// for the measured tip speed.
+pub fn write_scalars(s: &FixtureState, previous: Option<(u64, [f64; 3])>, out: &mut String) {
     let contacts = s.contacts();
     let min = |f: &dyn Fn(&crate::wire::ConstraintWire) -> f64| {
         contacts.iter().map(f).fold(f64::INFINITY, f64::min)
@@ -265,10 +263,10 @@ mod tests {
 
     #[test]
     fn a_record_gives_one_value_per_schema_field() {
-        let mut r = Published::zeroed();
-        r.state.seq = 42;
-        r.state.tip_error_m = 1.25e-4;
-        r.state.timing.period_ns = 1_000_000;
+        let mut r = FixtureState::zeroed();
+        r.seq = 42;
+        r.tip_error_m = 1.25e-4;
+        r.timing.period_ns = 1_000_000;
         let mut out = String::new();
         write_scalars(&r, None, &mut out);
         assert!(out.starts_with("{\"seq\":42,"), "{out}");
