@@ -212,6 +212,28 @@ def test_the_transforms_compose_to_the_recorded_tip_pose(recording):
     assert checked >= 90
 
 
+def test_the_constraint_arrows_are_the_recorded_pairs(recording):
+    _, messages = recording
+    states = raw_states(messages)
+    arrows_seen = 0
+    for t, update in messages["/vf/fixture"]:
+        s = states[t]
+        constraints = next(e for e in update.entities if e.id == "constraints")
+        assert constraints.frame_id == "robot"
+        assert len(constraints.arrows) == s.pair_count
+        for a, i in zip(constraints.arrows, range(s.pair_count)):
+            c = s.contacts[i]
+            o = a.pose.orientation
+            direction = quat_matrix(o.x, o.y, o.z, o.w) @ [1.0, 0.0, 0.0]
+            tail = np.array([a.pose.position.x, a.pose.position.y, a.pose.position.z])
+            assert np.abs(tail - np.array(c.p_surface_robot_m[:])).max() < 1e-12
+            assert np.abs(direction - np.array(c.normal_robot[:])).max() < 1e-9
+            head = tail + direction * (a.shaft_length + a.head_length)
+            assert np.abs(head - np.array(c.p_axis_robot_m[:])).max() < 1e-6
+            arrows_seen += 1
+    assert arrows_seen > 0, "the run has contact pairs to show"
+
+
 def test_robot_to_ct_is_a_registration_of_the_scenes_fiducials(recording):
     _, messages = recording
     _, scene = scene_meshes()
