@@ -13,6 +13,7 @@
 //! | [`operator`] | `vfd operator`: the simulated operator as a client process |
 //! | [`record`] | recording every cycle to MCAP, off the control thread |
 //! | [`replay`] | `vfd replay`: a recording run again, compared bit for bit |
+//! | [`view`] | the Foxglove view: scene, frames and scalars in the recording and live (WebSocket) |
 
 pub mod daemon;
 pub mod ipc;
@@ -20,4 +21,5 @@ pub mod operator;
 pub mod record;
 pub mod replay;
 pub mod rt;
+pub mod view;
 pub mod wire;

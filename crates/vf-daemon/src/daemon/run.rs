@@ -1,5 +1,6 @@
 //! Starting and stopping a daemon: the scene, the robot, the ports, the threads.
 
+use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,6 +24,7 @@ use crate::rt::{
 use crate::record::{
     RUN_METADATA, RecordSummary, Recorder, SCENE_METADATA, SceneFiles, run_metadata, scene_metadata,
 };
+use crate::view::{LiveSummary, LiveView, SceneView, ViewError};
 
 use super::backend::DaemonBackend;
 use super::config::{BackendKind, ConfigError, DaemonConfig};
@@ -56,6 +58,9 @@ pub enum DaemonError {
     /// A thread could not be started.
     #[error("starting the {0} thread failed")]
     Thread(&'static str),
+    /// The Foxglove view could not be set up (the live server's address, ...).
+    #[error(transparent)]
+    View(#[from] ViewError),
 }
 
 /// The scene of a daemon run: the ground truth (the simulator's anatomy) and the
@@ -96,6 +101,8 @@ pub struct RunOutcome {
     pub compute_ns: Vec<u32>,
     /// What the recorder wrote, when recording.
     pub record: Option<RecordSummary>,
+    /// What the live Foxglove view did, when serving one.
+    pub live: Option<LiveSummary>,
 }
 
 /// A running daemon: its threads and the summary cell.
@@ -108,6 +115,7 @@ pub struct Daemon {
     rt_warnings: Vec<String>,
     info: SceneInfo,
     recorder: Option<Recorder>,
+    live: Option<LiveView>,
 }
 
 /// What a run's scene is, for reports.
@@ -220,6 +228,13 @@ impl Daemon {
             .map_err(|e| DaemonError::Controller(e.to_string()))?;
         let stop = Arc::new(AtomicBool::new(false));
         let control_done = Arc::new(AtomicBool::new(false));
+        // The Foxglove view (src/view) of the controller's scene, for the file and
+        // the live server.
+        let view = if config.record.is_some() || config.foxglove.is_some() {
+            Some(Arc::new(SceneView::new(&control)?))
+        } else {
+            None
+        };
         let (recorder, recorder_in) = match &config.record {
             Some(path) => {
                 let files = SceneFiles::collect(&config.scene)
@@ -228,11 +243,18 @@ impl Daemon {
                     (RUN_METADATA, run_metadata(config, &prefix)),
                     (SCENE_METADATA, scene_metadata(&control)),
                 ];
-                let (r, p) = Recorder::start(path, &files, &metadata)
+                let (r, p) = Recorder::start(path, &files, &metadata, view.clone())
                     .map_err(|e| DaemonError::Scene(e.to_string()))?;
                 (Some(r), Some(p))
             }
             None => (None, None),
+        };
+        let (live, live_in) = match (config.foxglove, view) {
+            (Some(addr), Some(view)) => {
+                let (l, p) = LiveView::start(addr, view)?;
+                (Some(l), Some(p))
+            }
+            _ => (None, None),
         };
 
         let io = {
@@ -244,6 +266,7 @@ impl Daemon {
                 hand: hand_w,
                 records: out_c,
                 recorder: recorder_in,
+                live: live_in,
             };
             std::thread::Builder::new()
                 .name("vfd-io".into())
@@ -296,6 +319,7 @@ impl Daemon {
             rt_warnings,
             info,
             recorder,
+            live,
         })
     }
 
@@ -307,6 +331,11 @@ impl Daemon {
     /// One line per real-time setting that could not be applied.
     pub fn rt_warnings(&self) -> &[String] {
         &self.rt_warnings
+    }
+
+    /// The address the live Foxglove view serves on, when it runs.
+    pub fn foxglove_addr(&self) -> Option<SocketAddr> {
+        self.live.as_ref().map(LiveView::local_addr)
     }
 
     /// The scene of the run.
@@ -343,11 +372,13 @@ impl Daemon {
             .and_then(|h| h.join().ok())
             .unwrap_or_default();
         let record = self.recorder.take().map(Recorder::finish);
+        let live = self.live.take().map(LiveView::finish);
         RunOutcome {
             summary,
             io,
             compute_ns,
             record,
+            live,
         }
     }
 }
