@@ -12,7 +12,7 @@
 //!         [--seed N] [--prefix P] [--time-limit S]
 //! vfd check [scene.toml] [--seed N]
 //! vfd export FILE.mcap --csv DIR
-//! vfd replay FILE.mcap [--speed X] [--stop-at-first]
+//! vfd replay FILE.mcap [--speed X] [--foxglove [ADDR]] [--stop-at-first]
 //! ```
 //!
 //! The scene defaults to the bundled nasal phantom. `run` prints a live status line
@@ -244,7 +244,7 @@ fn parse_operator(args: &[String]) -> Result<OperatorConfig, Usage> {
     Ok(c)
 }
 
-const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] | vfd export FILE.mcap --csv DIR | vfd replay FILE.mcap [--speed X] (see docs/daemon.md)";
+const USAGE: &str = "usage: vfd run [scene.toml] [options] | vfd operator [scene.toml] [options] | vfd check [scene.toml] | vfd export FILE.mcap --csv DIR | vfd replay FILE.mcap [--speed X] [--foxglove [ADDR]] (see docs/daemon.md)";
 
 fn main() -> ExitCode {
     // iceoryx2 warns once per process that it found no config file and uses its
@@ -280,14 +280,51 @@ fn main() -> ExitCode {
 struct ReplayArgs {
     file: PathBuf,
     options: vf_daemon::replay::ReplayOptions,
+    foxglove: Option<SocketAddr>,
+}
+
+/// `vfd replay --foxglove`: the replayed records into a live Foxglove view of the
+/// rebuilt scene.
+struct LiveSink {
+    addr: SocketAddr,
+    publisher: Option<vf_daemon::view::LivePublisher>,
+}
+
+impl vf_daemon::replay::ReplaySink for LiveSink {
+    fn scene(&mut self, scene: &vf_core::scene::Scene) -> Result<(), String> {
+        let view = vf_daemon::view::SceneView::new(scene).map_err(|e| e.to_string())?;
+        let p = vf_daemon::view::LivePublisher::start(self.addr, Arc::new(view))
+            .map_err(|e| e.to_string())?;
+        println!("  live Foxglove view on ws://{}", p.local_addr());
+        self.publisher = Some(p);
+        Ok(())
+    }
+
+    fn cycle(&mut self, record: &vf_daemon::daemon::Published) {
+        if let Some(p) = &mut self.publisher {
+            p.publish(&record.state);
+        }
+    }
 }
 
 fn parse_replay(args: &[String]) -> Result<ReplayArgs, Usage> {
     let mut file = None;
     let mut options = vf_daemon::replay::ReplayOptions::default();
-    let mut it = args.iter();
+    let mut foxglove = None;
+    let mut it = args.iter().peekable();
     while let Some(a) = it.next() {
         match a.as_str() {
+            "--foxglove" => {
+                let given = it.peek().and_then(|s| s.parse::<SocketAddr>().ok());
+                if given.is_some() {
+                    it.next();
+                }
+                foxglove = Some(given.unwrap_or_else(|| {
+                    DEFAULT_LIVE_ADDR
+                        .parse()
+                        .expect("the default address parses")
+                }));
+            }
             "--speed" => {
                 let v: f64 = number(value(&mut it, a)?, a)?;
                 if !(v.is_finite() && v > 0.0) {
@@ -301,7 +338,15 @@ fn parse_replay(args: &[String]) -> Result<ReplayArgs, Usage> {
         }
     }
     let file = file.ok_or_else(|| Usage("replay needs FILE.mcap".into()))?;
-    Ok(ReplayArgs { file, options })
+    if foxglove.is_some() && options.speed.is_none() {
+        // A viewer follows the run as it happened, unless told otherwise.
+        options.speed = Some(1.0);
+    }
+    Ok(ReplayArgs {
+        file,
+        options,
+        foxglove,
+    })
 }
 
 /// `vfd replay FILE.mcap`: exit 0 when every cycle is bit-identical, 1 when one
@@ -334,7 +379,21 @@ fn cmd_replay(args: &ReplayArgs) -> ExitCode {
             .map_or("?", String::as_str),
         recording.scene.files.len() + 1,
     );
-    let report = match replay(&recording, &args.options, |_| {}) {
+    let result = match args.foxglove {
+        Some(addr) => {
+            let mut sink = LiveSink {
+                addr,
+                publisher: None,
+            };
+            let r = vf_daemon::replay::replay_into(&recording, &args.options, &mut sink);
+            if let Some(p) = sink.publisher.take() {
+                p.stop();
+            }
+            r
+        }
+        None => replay(&recording, &args.options, |_| {}),
+    };
+    let report = match result {
         Ok(r) => r,
         Err(e) => {
             eprintln!("vfd replay: {e}");

@@ -648,6 +648,11 @@ impl ControlThread {
         &self.backend
     }
 
+    /// The controller's scene.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
     /// The backend, to load a replayed measurement.
     pub fn backend_mut(&mut self) -> &mut DaemonBackend {
         &mut self.backend

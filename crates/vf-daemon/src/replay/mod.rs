@@ -38,7 +38,7 @@ mod run;
 
 pub use diff::{FieldDifference, NOT_COMPARED, StateDiffer};
 pub use recording::Recording;
-pub use run::{ReplayOptions, replay};
+pub use run::{ReplayOptions, ReplaySink, replay, replay_into};
 
 use std::path::PathBuf;
 
@@ -64,6 +64,14 @@ pub enum ReplayError {
     /// The scene could not be rebuilt from the file, or is not the recorded one.
     #[error("{path}: scene: {message}")]
     Scene {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// The sink of the replayed records (the live view) could not be set up.
+    #[error("{path}: {message}")]
+    Sink {
         /// The file.
         path: PathBuf,
         /// What failed.

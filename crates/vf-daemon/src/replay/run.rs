@@ -10,6 +10,7 @@ use vf_core::backend::MeasuredState;
 use vf_core::control_loop::{ControlLoop, LoopInput, LoopSettings};
 use vf_core::controller::{Controller, ControllerOptions, OperatorInput};
 use vf_core::robot::JointVector;
+use vf_core::scene::Scene;
 
 use crate::daemon::{
     ControlPorts, ControlThread, DaemonBackend, DaemonConfig, HandSample, InputSample, Intent,
@@ -101,15 +102,45 @@ fn recorded_tick(state: &FixtureState) -> Tick {
     }
 }
 
-/// Replays `recording` (see the module docs); `sink` sees every replayed record (for
-/// the live view).
+/// Where a replay's records go (the live view of `vfd replay --foxglove`).
+pub trait ReplaySink {
+    /// The rebuilt controller scene, once, before the first cycle; an error stops the
+    /// replay ([`ReplayError::Sink`]).
+    fn scene(&mut self, _scene: &Scene) -> Result<(), String> {
+        Ok(())
+    }
+    /// Every replayed cycle's record.
+    fn cycle(&mut self, record: &Published);
+}
+
+impl<F: FnMut(&Published)> ReplaySink for F {
+    fn cycle(&mut self, record: &Published) {
+        self(record);
+    }
+}
+
+/// Replays `recording` (see the module docs); `sink` sees every replayed record.
 pub fn replay(
     recording: &Recording,
     options: &ReplayOptions,
     mut sink: impl FnMut(&Published),
 ) -> Result<ReplayReport, ReplayError> {
+    replay_into(recording, options, &mut sink)
+}
+
+/// [`replay`] into a [`ReplaySink`] that also sees the rebuilt scene.
+pub fn replay_into(
+    recording: &Recording,
+    options: &ReplayOptions,
+    mut sink: &mut dyn ReplaySink,
+) -> Result<ReplayReport, ReplayError> {
     let started = Instant::now();
     let mut thread = build(recording)?;
+    sink.scene(thread.scene())
+        .map_err(|message| ReplayError::Sink {
+            path: recording.path.clone(),
+            message,
+        })?;
     let setup_s = started.elapsed().as_secs_f64();
     let mut report = ReplayReport {
         cycles: 0,
@@ -166,7 +197,7 @@ fn drive(
     report: &mut ReplayReport,
     records: std::sync::mpsc::Receiver<CycleResult>,
     run_started: Instant,
-    sink: &mut impl FnMut(&Published),
+    sink: &mut &mut dyn ReplaySink,
 ) -> Result<(), ReplayError> {
     let differ = StateDiffer::new();
     let mut t0_ns = None;
@@ -216,7 +247,7 @@ fn drive(
         );
         report.cycles += 1;
         let replayed = thread.record();
-        sink(replayed);
+        sink.cycle(replayed);
         if let Some(d) = differ.first_difference(state, &replayed.state) {
             report.differing_cycles += 1;
             if report.first.is_none() {
