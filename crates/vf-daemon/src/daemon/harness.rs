@@ -19,7 +19,7 @@ use vf_core::controller::{Controller, ControllerOptions};
 use vf_core::path::{BSplinePath, PathTracker};
 use vf_core::robot::{KinematicsWorkspace, RobotModel};
 
-use crate::rt::{CellReader, CellWriter, Consumer, Tick, latest_cell, now_ns, spsc_ring};
+use crate::rt::{CellReader, CellWriter, Consumer, Producer, Tick, latest_cell, now_ns, spsc_ring};
 use crate::wire::CommandStatusWire;
 
 use super::backend::DaemonBackend;
@@ -47,6 +47,7 @@ pub struct Harness {
     tracker: PathTracker,
     last: Option<Published>,
     k: u64,
+    recorder: Option<Producer<Published>>,
 }
 
 impl Harness {
@@ -114,6 +115,7 @@ impl Harness {
             tracker,
             last: None,
             k: 0,
+            recorder: None,
         })
     }
 
@@ -181,7 +183,22 @@ impl Harness {
         };
         self.thread.run_cycle(&tick);
         self.last = self.records.pop();
+        if let (Some(out), Some(r)) = (&mut self.recorder, &self.last) {
+            // As the IO thread does: a copy into the recorder's ring, never waiting.
+            let _ = out.push_ref(r);
+        }
         self.last.as_ref().unwrap_or(&EMPTY)
+    }
+
+    /// Hands a copy of every record to a recorder from now on, as the IO thread does
+    /// when recording (the producer of [`crate::record::Recorder::start`]).
+    pub fn record_into(&mut self, recorder: Producer<Published>) {
+        self.recorder = Some(recorder);
+    }
+
+    /// The controller's scene.
+    pub fn scene(&self) -> &vf_core::scene::Scene {
+        self.thread.scene()
     }
 
     /// The control thread's summary.
