@@ -1,4 +1,5 @@
-"""A `vfd run --record` file read with the official `mcap` Python package: the cycle
+"""A `vfd run --record` file read with the official `mcap` Python package (complete,
+and cut by kill -9): the cycle
 channel and its schema, one message per cycle in order with the documented sizes and
 versions, the scene file attached, the run's metadata."""
 
@@ -78,3 +79,44 @@ def test_the_scene_and_the_runs_settings_are_in_the_file(recording):
                           ("scene/path.file", "anatomy/nasal_phantom_path.csv")]:
             assert attachments[name] == (assets / rel).read_bytes(), name
         assert len(metadata["vfd.scene"]["t_robot_ct_bits"].split(",")) == 7
+
+
+def test_a_run_killed_with_sigkill_reads_back_to_its_last_complete_chunk():
+    """kill -9 mid-run: the file has no summary, but the official reader streams every
+    record up to the cut, and the cycles are in order with none missing."""
+    if not os.path.exists(VFD):
+        pytest.skip(f"vfd not built at {VFD} (set VFD_BIN)")
+    stream_reader = pytest.importorskip("mcap.stream_reader")
+    records = pytest.importorskip("mcap.records")
+    import signal
+    import time
+    out = pathlib.Path(tempfile.mkdtemp()) / "killed.mcap"
+    prefix = f"vf/pykill-{os.getpid()}/"
+    proc = subprocess.Popen(
+        [VFD, "run", "--robot", "kinematic", "--no-realtime", "--duration", "120",
+         "--prefix", prefix, "--record", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(5.0)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    cycles = []
+    channels = {}
+    reached_end = False
+    try:
+        for record in stream_reader.StreamReader(open(out, "rb")).records:
+            if isinstance(record, records.Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, records.Message) and channels.get(record.channel_id) == "/vf/cycle":
+                cycles.append(struct.unpack_from("<Q", record.data, 256)[0])
+            elif isinstance(record, records.Footer):
+                reached_end = True
+    except Exception:
+        pass  # the unfinished tail of the killed run
+    assert not reached_end, "a killed run has no footer"
+    # Cycles start about a second after launch; of the rest at most the last second
+    # (one flush) is lost.
+    assert len(cycles) >= 1500, f"only {len(cycles)} cycles read back"
+    assert cycles == list(range(len(cycles))), "every cycle from the first, in order"
+    out.unlink(missing_ok=True)
