@@ -1,7 +1,7 @@
-"""A `vfd run --record` file read with the official `mcap` Python package (complete,
-and cut by kill -9): the cycle
-channel and its schema, one message per cycle in order with the documented sizes and
-versions, the scene file attached, the run's metadata."""
+"""A `vfd run --record` file read with the official `mcap` Python package, complete
+and cut by kill -9: the cycle channel and its schema, one message per cycle in order
+with the documented sizes and versions, the scene and its files attached, the run's
+metadata."""
 
 import os
 import pathlib
