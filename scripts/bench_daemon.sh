@@ -17,11 +17,11 @@ scene=assets/scenes/trident.toml
 rt=(--priority 80 --cpu 1 --lock-memory)
 for rate in "${rates[@]}"; do
     echo "==> $rate Hz"
-    "$vfd" run "$scene" --with-operator --measure --rate "$rate" "${rt[@]}" \
+    "$vfd" run "$scene" --with-operator --measure --no-record --rate "$rate" "${rt[@]}" \
         --prefix "vf/bench-$rate/" | grep -E "summary|reached|contacts|cycle compute|lateness|resident|records lost"
 done
 echo "==> round trip at 1000 Hz"
-"$vfd" run "$scene" --mode teleop --prefix vf/bench-rt/ --duration 40 "${rt[@]}" > /dev/null &
+"$vfd" run "$scene" --mode teleop --no-record --prefix vf/bench-rt/ --duration 40 "${rt[@]}" > /dev/null &
 daemon=$!
 sleep 3
 "$target/release/examples/roundtrip" vf/bench-rt/ 20000
