@@ -110,6 +110,22 @@ fn utc_stamp(unix_s: u64) -> String {
     )
 }
 
+/// `--foxglove [ADDR]`'s address: the next argument when it parses as `IP:PORT` (a
+/// scene or recording file does not), else [`DEFAULT_LIVE_ADDR`].
+fn optional_addr<'a, I: Iterator<Item = &'a String>>(
+    it: &mut std::iter::Peekable<I>,
+) -> SocketAddr {
+    let given = it.peek().and_then(|s| s.parse::<SocketAddr>().ok());
+    if given.is_some() {
+        it.next();
+    }
+    given.unwrap_or_else(|| {
+        DEFAULT_LIVE_ADDR
+            .parse()
+            .expect("the default address parses")
+    })
+}
+
 /// `vfd run`'s options.
 struct RunArgs {
     config: DaemonConfig,
@@ -171,19 +187,7 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--measure" => measure = true,
             "--record" => c.record = Some(PathBuf::from(value(&mut it, a)?)),
             "--no-record" => record = false,
-            "--foxglove" => {
-                // An address is optional: the next argument is one if it parses as
-                // host:port (a scene file does not).
-                let given = it.peek().and_then(|s| s.parse::<SocketAddr>().ok());
-                if given.is_some() {
-                    it.next();
-                }
-                c.foxglove = Some(given.unwrap_or_else(|| {
-                    DEFAULT_LIVE_ADDR
-                        .parse()
-                        .expect("the default address parses")
-                }));
-            }
+            "--foxglove" => c.foxglove = Some(optional_addr(&mut it)),
             "--with-operator" => with_operator = true,
             "--subject" => subject = number(value(&mut it, a)?, a)?,
             "--operator-time-limit" => operator_time_limit_s = number(value(&mut it, a)?, a)?,
@@ -314,17 +318,7 @@ fn parse_replay(args: &[String]) -> Result<ReplayArgs, Usage> {
     let mut it = args.iter().peekable();
     while let Some(a) = it.next() {
         match a.as_str() {
-            "--foxglove" => {
-                let given = it.peek().and_then(|s| s.parse::<SocketAddr>().ok());
-                if given.is_some() {
-                    it.next();
-                }
-                foxglove = Some(given.unwrap_or_else(|| {
-                    DEFAULT_LIVE_ADDR
-                        .parse()
-                        .expect("the default address parses")
-                }));
-            }
+            "--foxglove" => foxglove = Some(optional_addr(&mut it)),
             "--speed" => {
                 let v: f64 = number(value(&mut it, a)?, a)?;
                 if !(v.is_finite() && v > 0.0) {
