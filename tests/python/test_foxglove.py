@@ -9,7 +9,9 @@
   scene file's CT fiducials onto its robot fiducials (a registration); the scalars' tip
   error is the raw state's.
 * The live view (`--foxglove ADDR`) read with the `websockets` package and protobuf
-  classes built from the schemas the server advertises: a viewer that connects late gets
+  classes built from the schemas the server advertises: viewers offering only
+  `foxglove.websocket.v1` or only `foxglove.sdk.v1` are served, one offering an unknown
+  subprotocol is refused with HTTP 400; a viewer that connects late gets
   the static scene on subscribing, and the state channels stream; a second viewer that
   subscribes and never reads does not slow the control loop (no record lost between the
   control, IO and live threads, every cycle run).
@@ -21,6 +23,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import socket
 import struct
 import subprocess
@@ -296,11 +299,23 @@ def message_classes(channels):
     return classes
 
 
+async def refused(uri, protocols):
+    """The HTTP status a client offering only `protocols` is refused with (None: accepted)."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import InvalidStatus
+    try:
+        async with connect(uri, subprotocols=protocols) as ws:
+            assert ws.subprotocol in protocols
+            return None
+    except InvalidStatus as e:
+        return e.response.status_code, e.response.body.decode(errors="replace")
+
+
 async def live_session(uri, seconds):
     from websockets.asyncio.client import connect
-    # The crate's server speaks foxglove.websocket.v1 under its current name
-    # foxglove.sdk.v1 (the same messages); offer both.
-    protocols = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+    # The protocol's name in its specification (what older Foxglove Studio versions
+    # and Lichtblick offer) alone; a second viewer offers only the new name.
+    protocols = ["foxglove.websocket.v1"]
 
     async def handshake(ws):
         info = json.loads(await ws.recv())
@@ -325,8 +340,18 @@ async def live_session(uri, seconds):
     sock.connect((host, int(port)))
     dead = await connect(uri, sock=sock, subprotocols=protocols, max_size=None, max_queue=1)
     await handshake(dead)
+    assert dead.subprotocol == "foxglove.websocket.v1"
+    # The new name alone works too, with the same messages.
+    async with connect(uri, subprotocols=["foxglove.sdk.v1"], max_size=None) as sdk:
+        assert sdk.subprotocol == "foxglove.sdk.v1"
+        sdk_info, sdk_channels, _ = await handshake(sdk)
+        assert sdk_info["name"] == "vfd"
+        assert {c["topic"] for c in sdk_channels} >= {"/vf/scene", "/vf/scalars"}
+    # A client offering only a subprotocol we do not serve is refused, and says why.
+    status, body = await refused(uri, ["foxglove.websocket.v2"])
+    assert status == 400 and "foxglove.websocket.v1" in body, (status, body)
     async with connect(uri, subprotocols=protocols, max_size=None) as ws:
-        assert ws.subprotocol in protocols
+        assert ws.subprotocol == "foxglove.websocket.v1"
         info, channels, by_sub = await handshake(ws)
         classes = message_classes(channels)
         got = {}
@@ -396,7 +421,9 @@ def test_live_view_streams_the_scene_and_the_state_and_a_dead_viewer_costs_nothi
             proc.kill()
     reader.join(timeout=5)
     out = "".join(lines)
-    assert subprotocol == "foxglove.sdk.v1"
+    assert subprotocol == "foxglove.websocket.v1"
+    assert info["name"] == "vfd" and info["capabilities"] == []
+    assert info["metadata"]["version"] and info["sessionId"]
     print(f"dead viewer: {len(dead_seqs)} scalars after it read again, "
           f"{sum(1 for a, b in zip(dead_seqs, dead_seqs[1:]) if b != a + 1)} gaps; "
           f"live viewer: {len(got['/vf/scalars'])} scalars")
@@ -425,4 +452,12 @@ def test_live_view_streams_the_scene_and_the_state_and_a_dead_viewer_costs_nothi
     assert cycles == 6000, out
     assert "records lost 0" in out, out
     live = out.split("  foxglove: ")[1].split("\n")[0]
-    assert live == "6000 records published, 0 dropped", out
+    records, clients = live.split("; ")
+    assert records == "6000 records published, 0 dropped", out
+    # The dead viewer, the foxglove.sdk.v1 viewer and the live one served; the
+    # unknown subprotocol refused; the dead viewer's dropped messages counted.
+    served, refused_n, dropped = (int(w) for w in
+                                  re.match(r"(\d+) clients served, (\d+) refused, (\d+) messages "
+                                           r"dropped for slow clients$", clients).groups())
+    assert (served, refused_n) == (3, 1), out
+    assert dropped > 0, out

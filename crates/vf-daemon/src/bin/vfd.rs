@@ -547,7 +547,8 @@ fn cmd_run(args: RunArgs) -> ExitCode {
     print_header(daemon.info(), daemon.prefix(), &args.config);
     if let Some(addr) = daemon.foxglove_addr() {
         println!(
-            "foxglove: live view on ws://{addr} (Foxglove WebSocket protocol, foxglove.sdk.v1)"
+            "foxglove: live view on ws://{addr} (Foxglove WebSocket protocol, {})",
+            vf_daemon::view::SUBPROTOCOLS.join(" or ")
         );
     }
     for w in daemon.rt_warnings() {
@@ -622,8 +623,9 @@ fn cmd_run(args: RunArgs) -> ExitCode {
     }
     if let Some(l) = &outcome.live {
         println!(
-            "  foxglove: {} records published, {} dropped",
-            l.published, l.dropped
+            "  foxglove: {} records published, {} dropped; {} clients served, {} refused, \
+             {} messages dropped for slow clients",
+            l.published, l.dropped, l.clients_served, l.clients_refused, l.messages_dropped
         );
     }
     if operator_stopped {

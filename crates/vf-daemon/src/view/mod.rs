@@ -102,7 +102,8 @@ pub use cycle::{
 pub use file::ViewChannels;
 pub use frames::{CT_FRAME, ROBOT_FRAME, TOOL_FRAME, frame_transforms, link_frame_names};
 pub use live::{
-    CLIENT_BACKLOG, DEFAULT_LIVE_ADDR, LIVE_RING, LivePublisher, LiveSummary, LiveView,
+    CLIENT_BACKLOG, CLIENT_POLL_MS, DEFAULT_LIVE_ADDR, LIVE_RING, LiveError, LivePublisher,
+    LiveSummary, LiveView, MAX_CLIENTS, SUBPROTOCOLS, protocol as live_protocol,
 };
 pub use scalars::{SCALARS_SCHEMA_NAME, SCALARS_TOPIC};
 pub use scene::{MeshView, PATH_STEP_M, SceneView};
@@ -120,6 +121,9 @@ pub enum ViewError {
         /// What failed.
         message: String,
     },
+    /// The live server could not start.
+    #[error(transparent)]
+    Live(#[from] LiveError),
     /// The live view's thread or ring could not be made.
     #[error("Foxglove live view: {0}")]
     Thread(String),
