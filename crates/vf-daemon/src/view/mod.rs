@@ -1,16 +1,16 @@
 //! The Foxglove view of a run: the scene and every cycle as Foxglove messages, in the
 //! recording (`vfd run --record FILE.mcap`) and live (`vfd run --foxglove [ADDR]`,
-//! the Foxglove WebSocket protocol `foxglove.websocket.v1`, which the server negotiates
-//! under its current name `foxglove.sdk.v1`: the same messages, renamed by Foxglove; a
-//! client offering only the old name is refused).
+//! our own server of the Foxglove WebSocket protocol, negotiated as
+//! `foxglove.websocket.v1` or under its newer name `foxglove.sdk.v1`, the same
+//! messages; see [`live`](LivePublisher)).
 //!
 //! ```text
 //! control thread ─► Published ─► ring ─► IO thread ─┬─► recorder ring ─► recorder thread:
 //!                                                   │     /vf/cycle + ViewEncoder ─► FILE.mcap
 //!                                                   └─► live ring ─► live thread:
-//!                                                         ViewEncoder ─► foxglove server
-//!                                                         (its own tokio threads, one
-//!                                                         bounded queue per client)
+//!                                                         ViewEncoder ─► one bounded queue
+//!                                                         per client ─► its thread, its
+//!                                                         socket (WebSocket server)
 //! ```
 //!
 //! # Channels
@@ -54,14 +54,15 @@
 //!
 //! # Decisions
 //!
-//! * **The `foxglove` crate for schemas and the server.** Its message types are the
+//! * **The `foxglove` crate for the schemas only.** Its message types are the
 //!   official protobuf encodings with their descriptors (no hand-written
-//!   FileDescriptorSets here), and its WebSocket server is the reference
-//!   implementation of `foxglove.websocket.v1`, with one bounded queue per client
-//!   (when a client's queue is full the oldest messages are dropped, so a slow or
-//!   dead viewer never blocks the thread that logs). The file stays written by our
-//!   own recorder (`mcap` crate): the view's messages are encoded with the crate's
-//!   `Encode` and written as extra channels with their schemas.
+//!   FileDescriptorSets here); its WebSocket server is not used (it negotiates only
+//!   `foxglove.sdk.v1` and brings tokio and about 90 crates): the live server is our
+//!   own (`live`: sync `tungstenite`, one thread and one bounded queue per client;
+//!   when a client's queue is full its oldest messages are dropped, so a slow or
+//!   dead viewer never blocks the thread that publishes). The file stays written by
+//!   our own recorder (`mcap` crate): the view's messages are encoded with the
+//!   crate's `Encode` and written as extra channels with their schemas.
 //! * **Scalars as JSON.** Foxglove has no generic scalar schema and the crate offers
 //!   none that fits; one JSON object per cycle with a JSON Schema (`vf.Scalars`) is
 //!   plottable field by field and readable without protobuf. Unknown values (no path
@@ -71,7 +72,7 @@
 //!   than a viewer renders; at 1 kHz every cycle would be 1000 scene updates a
 //!   second). The static scene once: in the file at the first cycle (not at time 0,
 //!   which would stretch the time line back to the clock's origin); live, to each
-//!   client when it subscribes to `/vf/scene` (the server's `on_subscribe` hook), so
+//!   client when it subscribes to `/vf/scene` (the client's thread sends it), so
 //!   that a viewer connecting late still sees the anatomy.
 //! * **Frames.** `robot` is the root (the robot's base link frame, as everywhere in
 //!   the daemon); the anatomy and the path are in `ct`, the image frame their files

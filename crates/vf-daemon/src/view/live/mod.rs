@@ -50,7 +50,10 @@
 //! * **Bounded queues, oldest dropped.** [`LivePublisher::publish`] only enqueues:
 //!   per client at most [`CLIENT_BACKLOG`] messages (about a second), the oldest
 //!   dropped when full and counted per client ([`LiveSummary::messages_dropped`]).
-//!   The payload is shared between clients (one copy per message). The static
+//!   The payload is shared between clients (one copy per message). Each client's
+//!   kernel send buffer is asked to be small (128 KiB, about a quarter of a second),
+//!   so that a stalled viewer's backlog builds up in its queue, where it is bounded
+//!   and dropped oldest first, rather than in megabytes of kernel buffer. The static
 //!   scene is not queued: a subscription marks it due and the client's thread sends
 //!   it before the queued messages (so that a slow viewer cannot lose it).
 //! * **A bound on clients.** [`MAX_CLIENTS`] at once (a viewer, a recorder, a
