@@ -2,7 +2,7 @@
 //! recording (`vfd run --record FILE.mcap`) and live (`vfd run --foxglove [ADDR]`,
 //! our own server of the Foxglove WebSocket protocol, negotiated as
 //! `foxglove.websocket.v1` or under its newer name `foxglove.sdk.v1`, the same
-//! messages; see [`live`](LivePublisher)).
+//! messages; see [`LivePublisher`]).
 //!
 //! ```text
 //! control thread ─► Published ─► ring ─► IO thread ─┬─► recorder ring ─► recorder thread:
@@ -57,7 +57,7 @@
 //! * **The `foxglove` crate for the schemas only.** Its message types are the
 //!   official protobuf encodings with their descriptors (no hand-written
 //!   FileDescriptorSets here); its WebSocket server is not used (it negotiates only
-//!   `foxglove.sdk.v1` and brings tokio and about 90 crates): the live server is our
+//!   `foxglove.sdk.v1` and brings tokio and about 60 crates): the live server is our
 //!   own (`live`: sync `tungstenite`, one thread and one bounded queue per client;
 //!   when a client's queue is full its oldest messages are dropped, so a slow or
 //!   dead viewer never blocks the thread that publishes). The file stays written by

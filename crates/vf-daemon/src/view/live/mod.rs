@@ -36,7 +36,7 @@
 //!
 //! * **Our own server, sync `tungstenite` on std threads.** The `foxglove` crate's
 //!   server negotiates only `foxglove.sdk.v1` (refusing viewers that offer only
-//!   `foxglove.websocket.v1`) and brings a tokio runtime and about 90 crates; the
+//!   `foxglove.websocket.v1`) and brings a tokio runtime and about 60 crates; the
 //!   protocol the view needs (advertise, subscribe, message data) is small.
 //! * **One thread per client, non-blocking socket.** A `tungstenite` WebSocket is one
 //!   state machine for both directions (reading a ping queues a pong; a close is
