@@ -25,6 +25,10 @@ const CLIENT_POLL: Duration = Duration::from_millis(super::CLIENT_POLL_MS);
 /// Messages written before the thread flushes and reads again.
 const WRITE_BATCH: usize = 64;
 
+/// Requests read before the thread writes again (a client that floods requests
+/// still gets its messages, and only it waits).
+const READ_BATCH: usize = 64;
+
 /// Status messages waiting for a client at most (answers to ignored requests; more
 /// are dropped).
 const CONTROL_BACKLOG: usize = 16;
@@ -212,7 +216,7 @@ fn run(ws: &mut WebSocket<&TcpStream>, queue: &ClientQueue, server: &ServerShare
         }
         let mut progressed = false;
         // Requests.
-        loop {
+        for _ in 0..READ_BATCH {
             match ws.read() {
                 Ok(Message::Text(text)) => {
                     progressed = true;
