@@ -27,7 +27,10 @@ for i in $(seq 1 "$repeats"); do
         --prefix "vf/bench-rec-a$i/" | grep -E "$keep" || true
     echo "==> run $i: recording + live view with a viewer"
     port=$((18700 + i))
-    .venv/bin/python scripts/foxglove_viewer.py "ws://127.0.0.1:$port" 120 > "$out/viewer$i.txt" &
+    # The viewer keeps off the control thread's CPU, as vfd's own threads and the
+    # operator do (a process started from elsewhere is not under vfd's CPU mask; with
+    # --busy-wait the control thread has no SCHED_FIFO to preempt it).
+    taskset -c 0 .venv/bin/python scripts/foxglove_viewer.py "ws://127.0.0.1:$port" 120 > "$out/viewer$i.txt" &
     viewer=$!
     "$vfd" run "$scene" --with-operator --measure --record "$out/run$i.mcap" \
         --foxglove "127.0.0.1:$port" "${rt[@]}" "${extra[@]}" \
