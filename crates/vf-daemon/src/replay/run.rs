@@ -156,14 +156,23 @@ pub fn replay_into(
     let run_started = Instant::now();
     // A reader thread decompresses and decodes ahead (on another CPU), so that the
     // replaying thread runs the controller only.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<CycleResult>(READ_AHEAD);
+    // Batches, so that the replaying thread is woken once per batch, not per cycle.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<CycleResult>>(READ_AHEAD / BATCH);
     let (driven, complete) = std::thread::scope(|scope| {
         let reader = scope.spawn(move || {
+            let mut batch = Vec::with_capacity(BATCH);
             while let Some(record) = stream.next_cycle() {
                 let failed = record.is_err();
-                if tx.send(record).is_err() || failed {
-                    break;
+                batch.push(record.map(|b| *b));
+                if batch.len() == BATCH || failed {
+                    let full = std::mem::replace(&mut batch, Vec::with_capacity(BATCH));
+                    if tx.send(full).is_err() || failed {
+                        return stream.complete();
+                    }
                 }
+            }
+            if !batch.is_empty() {
+                let _ = tx.send(batch);
             }
             stream.complete()
         });
@@ -185,9 +194,11 @@ pub fn replay_into(
 }
 
 /// Records read ahead by the reader thread.
-const READ_AHEAD: usize = 256;
+const READ_AHEAD: usize = 512;
+/// Records per hand-over from the reader thread.
+const BATCH: usize = 64;
 
-type CycleResult = Result<Box<(CycleInput, FixtureState)>, crate::record::ExportError>;
+type CycleResult = Result<(CycleInput, FixtureState), crate::record::ExportError>;
 
 /// Replays the records from `records` into `thread`, filling `report`.
 fn drive(
@@ -195,19 +206,19 @@ fn drive(
     options: &ReplayOptions,
     thread: &mut ControlThread,
     report: &mut ReplayReport,
-    records: std::sync::mpsc::Receiver<CycleResult>,
+    records: std::sync::mpsc::Receiver<Vec<CycleResult>>,
     run_started: Instant,
     sink: &mut &mut dyn ReplaySink,
 ) -> Result<(), ReplayError> {
     let differ = StateDiffer::new();
     let mut t0_ns = None;
     let mut stopped = false;
-    for record in records {
+    for record in records.into_iter().flatten() {
         let record = record.map_err(|e| ReplayError::Format {
             path: recording.path.clone(),
             message: e.to_string(),
         })?;
-        let (input, state) = &*record;
+        let (input, state) = &record;
         let index = report.recorded;
         report.recorded += 1;
         let t0 = *t0_ns.get_or_insert(state.time_ns);
