@@ -210,39 +210,70 @@ fn drive(
     run_started: Instant,
     sink: &mut &mut dyn ReplaySink,
 ) -> Result<(), ReplayError> {
-    let differ = StateDiffer::new();
-    let mut t0_ns = None;
-    let mut stopped = false;
-    for record in records.into_iter().flatten() {
-        let record = record.map_err(|e| ReplayError::Format {
-            path: recording.path.clone(),
-            message: e.to_string(),
-        })?;
-        let (input, state) = &record;
-        let index = report.recorded;
-        report.recorded += 1;
-        let t0 = *t0_ns.get_or_insert(state.time_ns);
-        report.recorded_s = state.time_ns.saturating_sub(t0) as f64 * 1e-9;
-        if stopped {
-            continue; // counting the rest of the file
+    let mut r = Replayer {
+        recording,
+        options,
+        thread,
+        report,
+        run_started,
+        sink,
+        differ: StateDiffer::new(),
+        t0_ns: None,
+        stopped: false,
+    };
+    // By reference: a record is about 9 KB, not worth a copy per cycle.
+    for batch in records {
+        for record in &batch {
+            let (input, state) = record.as_ref().map_err(|e| ReplayError::Format {
+                path: recording.path.clone(),
+                message: e.to_string(),
+            })?;
+            r.record(input, state)?;
+        }
+    }
+    Ok(())
+}
+
+/// The replay's state between records.
+struct Replayer<'a, 'b> {
+    recording: &'a Recording,
+    options: &'a ReplayOptions,
+    thread: &'a mut ControlThread,
+    report: &'a mut ReplayReport,
+    run_started: Instant,
+    sink: &'a mut &'b mut dyn ReplaySink,
+    differ: StateDiffer,
+    t0_ns: Option<u64>,
+    stopped: bool,
+}
+
+impl Replayer<'_, '_> {
+    /// One record: checked, loaded, replayed, compared.
+    fn record(&mut self, input: &CycleInput, state: &FixtureState) -> Result<(), ReplayError> {
+        let index = self.report.recorded;
+        self.report.recorded += 1;
+        let t0 = *self.t0_ns.get_or_insert(state.time_ns);
+        self.report.recorded_s = state.time_ns.saturating_sub(t0) as f64 * 1e-9;
+        if self.stopped {
+            return Ok(()); // counting the rest of the file
         }
         let expected_cycle = index as u64;
         if input.cycle != expected_cycle {
             return Err(ReplayError::Gap {
-                path: recording.path.clone(),
+                path: self.recording.path.clone(),
                 index,
                 expected: expected_cycle,
                 found: input.cycle,
             });
         }
-        if let Some(speed) = options.speed {
-            pace(run_started, state.time_ns.saturating_sub(t0), speed);
+        if let Some(speed) = self.options.speed {
+            pace(self.run_started, state.time_ns.saturating_sub(t0), speed);
         }
         let loop_input = recorded_input(input).map_err(|message| ReplayError::Format {
-            path: recording.path.clone(),
+            path: self.recording.path.clone(),
             message: format!("record {index} (cycle {}): {message}", input.cycle),
         })?;
-        if let DaemonBackend::Replay(b) = thread.backend_mut() {
+        if let DaemonBackend::Replay(b) = self.thread.backend_mut() {
             b.load(
                 recorded_measurement(input),
                 input.write_failed != 0,
@@ -250,19 +281,19 @@ fn drive(
             );
         }
         let intent = recorded_intent(input, state);
-        thread.replay_cycle(
+        self.thread.replay_cycle(
             &recorded_tick(state),
             &intent,
             loop_input,
             decided_safety(state),
         );
-        report.cycles += 1;
-        let replayed = thread.record();
-        sink.cycle(replayed);
-        if let Some(d) = differ.first_difference(state, &replayed.state) {
-            report.differing_cycles += 1;
-            if report.first.is_none() {
-                report.first = Some(Difference {
+        self.report.cycles += 1;
+        let replayed = self.thread.record();
+        self.sink.cycle(replayed);
+        if let Some(d) = self.differ.first_difference(state, &replayed.state) {
+            self.report.differing_cycles += 1;
+            if self.report.first.is_none() {
+                self.report.first = Some(Difference {
                     index,
                     cycle: input.cycle,
                     seq: state.seq,
@@ -270,10 +301,10 @@ fn drive(
                     field: d,
                 });
             }
-            stopped = options.stop_at_first;
+            self.stopped = self.options.stop_at_first;
         }
+        Ok(())
     }
-    Ok(())
 }
 
 /// Sleeps until `offset_ns` of recorded time, at `speed`, has passed since `start`.
