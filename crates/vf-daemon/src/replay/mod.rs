@@ -28,6 +28,12 @@
 //!   durations, the loop timing, the ages of command and measurement, the ring's
 //!   loss counter, the publish-time boot id. Bits, not tolerances: the same code on
 //!   the same inputs must give the same floats.
+//! * **Streamed, decoded ahead.** The file is read record by record
+//!   ([`crate::record::RecordStream`], constant memory: an hour at 1 kHz is tens of
+//!   gigabytes of records before compression), on a reader thread that hands them
+//!   over in batches of 64, so that the replaying thread runs the controller and the
+//!   comparison only and is woken once per batch (its speed is then the controller's:
+//!   about 50x real time on TRIDENT here, `BENCHMARKS.md`).
 //! * **A lost record ends the replay.** Records carry the loop's own cycle count; a
 //!   gap (the recorder's ring overflowed) is [`ReplayError::Gap`], since the cycles
 //!   after it start from a controller state the file does not hold.
