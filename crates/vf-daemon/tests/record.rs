@@ -223,3 +223,31 @@ fn export_writes_one_csv_row_per_recorded_cycle() {
     let _ = std::fs::remove_file(&file);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An existing file is never overwritten: the daemon refuses to start and says why,
+/// and the file keeps its bytes.
+#[test]
+fn a_recording_never_overwrites_an_existing_file() {
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    let file: PathBuf =
+        std::env::temp_dir().join(format!("vfd-record-exists-{}.mcap", std::process::id()));
+    std::fs::write(&file, b"an earlier run's data").expect("write");
+    let mut config = DaemonConfig::new(bundled_scene());
+    config.backend = BackendKind::Kinematic;
+    config.rt = RtSettings::default();
+    config.prefix = Some(format!("vf/t{}-record-exists/", std::process::id()));
+    config.duration_s = Some(0.5);
+    config.record = Some(file.clone());
+    let err = match Daemon::start(&config) {
+        Ok(_) => panic!("a daemon started over an existing recording"),
+        Err(e) => e.to_string(),
+    };
+    assert!(err.contains("never overwritten"), "{err}");
+    assert!(err.contains(&file.display().to_string()), "names the file: {err}");
+    assert_eq!(
+        std::fs::read(&file).expect("read"),
+        b"an earlier run's data",
+        "the file is untouched"
+    );
+    let _ = std::fs::remove_file(&file);
+}

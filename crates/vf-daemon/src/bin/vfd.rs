@@ -85,7 +85,20 @@ fn run_recording_name(c: &DaemonConfig) -> PathBuf {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    PathBuf::from("recordings").join(format!("{scene}-{mode}-{}.mcap", utc_stamp(secs)))
+    let stem = format!("{scene}-{mode}-{}", utc_stamp(secs));
+    // Two runs started in the same second get -2, -3, ... (a recording is never
+    // overwritten: the recorder refuses an existing file).
+    (1..)
+        .map(|n| {
+            let name = if n == 1 {
+                format!("{stem}.mcap")
+            } else {
+                format!("{stem}-{n}.mcap")
+            };
+            PathBuf::from("recordings").join(name)
+        })
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| PathBuf::from("recordings").join(format!("{stem}.mcap")))
 }
 
 /// `YYYYMMDDTHHMMSSZ` of a Unix time (s), in UTC (the proleptic Gregorian calendar,

@@ -76,7 +76,8 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path`, writes the header, the scene file and every file it references
+    /// Creates `path` (refused if it exists: a recording is never overwritten), writes
+    /// the header, the scene file and every file it references
     /// as attachments and the run's metadata records (name, entries), and starts the
     /// recorder thread; returns it and the producer end the IO thread pushes records
     /// into. With `view`, the file also gets the Foxglove channels of [`crate::view`]
@@ -92,7 +93,14 @@ impl Recorder {
             path: path.to_owned(),
             message: e.to_string(),
         };
-        let file = File::create(path).map_err(|e| err(&e))?;
+        // Never over an earlier recording: an existing file is an error.
+        let file = File::create_new(path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                err(&"the file exists; a recording is never overwritten (choose another name or remove it)")
+            } else {
+                err(&e)
+            }
+        })?;
         let opts = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .chunk_size(Some(CHUNK_BYTES))
