@@ -243,7 +243,10 @@ fn a_recording_never_overwrites_an_existing_file() {
         Err(e) => e.to_string(),
     };
     assert!(err.contains("never overwritten"), "{err}");
-    assert!(err.contains(&file.display().to_string()), "names the file: {err}");
+    assert!(
+        err.contains(&file.display().to_string()),
+        "names the file: {err}"
+    );
     assert_eq!(
         std::fs::read(&file).expect("read"),
         b"an earlier run's data",
