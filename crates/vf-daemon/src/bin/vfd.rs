@@ -29,11 +29,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use vf_core::controller::{Controller, ControllerOptions, QpBackend};
+use vf_core::controller::{Controller, ControllerOptions};
 use vf_core::scene::SceneReport;
 use vf_daemon::daemon::{
     BackendKind, Daemon, DaemonConfig, ForceSource, HOLD_CODES, LIMITER_CODES, Mode, RunOutcome,
-    SAFETY_CODES, SceneInfo, Summary, load_scenes,
+    SAFETY_CODES, SceneInfo, Summary, load_scenes, qp_backend_from_word,
 };
 use vf_daemon::operator::{OperatorConfig, run_operator};
 use vf_daemon::rt::RtSettings;
@@ -62,11 +62,7 @@ fn number<T: std::str::FromStr>(s: &str, flag: &str) -> Result<T, Usage> {
 }
 
 fn mode(s: &str) -> Result<Mode, Usage> {
-    match s {
-        "hands-on" => Ok(Mode::HandsOn),
-        "teleop" => Ok(Mode::Teleop),
-        _ => Err(Usage(format!("--mode: hands-on or teleop, not '{s}'"))),
-    }
+    Mode::from_word(s).ok_or_else(|| Usage(format!("--mode: hands-on or teleop, not '{s}'")))
 }
 
 /// Where `vfd run` records when not told: `recordings/<scene>-<mode>-<UTC time>.mcap`
@@ -78,10 +74,7 @@ fn run_recording_name(c: &DaemonConfig) -> PathBuf {
         .file_stem()
         .and_then(|s| s.to_str())
         .unwrap_or("scene");
-    let mode = match c.mode {
-        Mode::HandsOn => "hands-on",
-        Mode::Teleop => "teleop",
-    };
+    let mode = c.mode.word();
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
@@ -160,29 +153,20 @@ fn parse_run(args: &[String]) -> Result<RunArgs, Usage> {
             "--rate" => c.rate_hz = number(value(&mut it, a)?, a)?,
             "--mode" => c.mode = mode(value(&mut it, a)?)?,
             "--backend" => {
-                c.qp_backend = match value(&mut it, a)? {
-                    "dense" => QpBackend::Dense,
-                    "clarabel" => QpBackend::Clarabel,
-                    v => return Err(Usage(format!("--backend: dense or clarabel, not '{v}'"))),
-                }
+                let v = value(&mut it, a)?;
+                c.qp_backend = qp_backend_from_word(v)
+                    .ok_or_else(|| Usage(format!("--backend: dense or clarabel, not '{v}'")))?;
             }
             "--robot" => {
-                c.backend = match value(&mut it, a)? {
-                    "sim" => BackendKind::Sim,
-                    "kinematic" => BackendKind::Kinematic,
-                    v => return Err(Usage(format!("--robot: sim or kinematic, not '{v}'"))),
-                }
+                let v = value(&mut it, a)?;
+                c.backend = BackendKind::from_word(v)
+                    .ok_or_else(|| Usage(format!("--robot: sim or kinematic, not '{v}'")))?;
             }
             "--force-source" => {
-                c.force_source = match value(&mut it, a)? {
-                    "sensor" => ForceSource::RobotSensor,
-                    "servo_cf" => ForceSource::ServoCf,
-                    v => {
-                        return Err(Usage(format!(
-                            "--force-source: sensor or servo_cf, not '{v}'"
-                        )));
-                    }
-                }
+                let v = value(&mut it, a)?;
+                c.force_source = ForceSource::from_word(v).ok_or_else(|| {
+                    Usage(format!("--force-source: sensor or servo_cf, not '{v}'"))
+                })?;
             }
             "--prefix" => c.prefix = Some(value(&mut it, a)?.to_owned()),
             "--command-timeout" => c.command_timeout_s = number(value(&mut it, a)?, a)?,
@@ -568,10 +552,7 @@ fn cmd_operator(config: OperatorConfig) -> ExitCode {
 fn spawn_operator(args: &RunArgs, prefix: &str) -> std::io::Result<Child> {
     let c = &args.config;
     let exe = std::env::current_exe()?;
-    let mode = match c.mode {
-        Mode::HandsOn => "hands-on",
-        Mode::Teleop => "teleop",
-    };
+    let mode = c.mode.word();
     Command::new(exe)
         .arg("operator")
         .arg(&c.scene)

@@ -37,6 +37,72 @@ pub enum BackendKind {
     Kinematic,
 }
 
+impl Mode {
+    /// The word `vfd` takes and writes for it (`--mode`, the recording's metadata).
+    pub const fn word(self) -> &'static str {
+        match self {
+            Self::HandsOn => "hands-on",
+            Self::Teleop => "teleop",
+        }
+    }
+
+    /// The mode a [`Mode::word`] names.
+    pub fn from_word(word: &str) -> Option<Self> {
+        [Self::HandsOn, Self::Teleop]
+            .into_iter()
+            .find(|m| m.word() == word)
+    }
+}
+
+impl ForceSource {
+    /// The word `vfd` takes and writes for it (`--force-source`, the metadata).
+    pub const fn word(self) -> &'static str {
+        match self {
+            Self::RobotSensor => "sensor",
+            Self::ServoCf => "servo_cf",
+        }
+    }
+
+    /// The source a [`ForceSource::word`] names.
+    pub fn from_word(word: &str) -> Option<Self> {
+        [Self::RobotSensor, Self::ServoCf]
+            .into_iter()
+            .find(|f| f.word() == word)
+    }
+}
+
+impl BackendKind {
+    /// The word `vfd` takes and writes for it (`--robot`, the metadata).
+    pub const fn word(self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Kinematic => "kinematic",
+        }
+    }
+
+    /// The robot a [`BackendKind::word`] names.
+    pub fn from_word(word: &str) -> Option<Self> {
+        [Self::Sim, Self::Kinematic]
+            .into_iter()
+            .find(|b| b.word() == word)
+    }
+}
+
+/// The word `vfd` takes and writes for a QP backend (`--backend`, the metadata).
+pub const fn qp_backend_word(b: QpBackend) -> &'static str {
+    match b {
+        QpBackend::Dense => "dense",
+        QpBackend::Clarabel => "clarabel",
+    }
+}
+
+/// The QP backend a [`qp_backend_word`] names.
+pub fn qp_backend_from_word(word: &str) -> Option<QpBackend> {
+    [QpBackend::Dense, QpBackend::Clarabel]
+        .into_iter()
+        .find(|b| qp_backend_word(*b) == word)
+}
+
 /// Everything `vfd run` needs (SI units).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DaemonConfig {

@@ -47,7 +47,10 @@ mod run;
 mod session;
 
 pub use backend::{DaemonBackend, ReplayBackend};
-pub use config::{BackendKind, ConfigError, DaemonConfig, ForceSource, Mode};
+pub use config::{
+    BackendKind, ConfigError, DaemonConfig, ForceSource, Mode, qp_backend_from_word,
+    qp_backend_word,
+};
 pub use control::{
     ControlPorts, ControlThread, HOLD_CODES, LIMITER_CODES, Published, SAFETY_CODES, SUMMARY_EVERY,
     Summary,

@@ -27,7 +27,7 @@ use super::cycle::CycleInput;
 use super::stream::RecordStream;
 
 /// A recording could not be read or exported.
-#[derive(Debug, thiserror::Error)]
+#[derive(Clone, Debug, thiserror::Error)]
 pub enum ExportError {
     /// The file could not be read or written.
     #[error("{path}: {message}")]

@@ -17,7 +17,9 @@ use std::collections::BTreeMap;
 use vf_core::controller::QpBackend;
 use vf_core::scene::Scene;
 
-use crate::daemon::{BackendKind, DaemonConfig, ForceSource, Mode};
+use crate::daemon::{
+    BackendKind, DaemonConfig, ForceSource, Mode, qp_backend_from_word, qp_backend_word,
+};
 
 use super::cycle::CYCLE_INPUT_VERSION;
 
@@ -25,20 +27,6 @@ use super::cycle::CYCLE_INPUT_VERSION;
 pub const RUN_METADATA: &str = "vfd";
 /// Name of the scene's metadata record.
 pub const SCENE_METADATA: &str = "vfd.scene";
-
-fn mode_word(m: Mode) -> &'static str {
-    match m {
-        Mode::HandsOn => "hands-on",
-        Mode::Teleop => "teleop",
-    }
-}
-
-fn qp_word(b: QpBackend) -> &'static str {
-    match b {
-        QpBackend::Dense => "dense",
-        QpBackend::Clarabel => "clarabel",
-    }
-}
 
 /// The run's settings and versions.
 pub fn run_metadata(config: &DaemonConfig, prefix: &str) -> BTreeMap<String, String> {
@@ -55,24 +43,10 @@ pub fn run_metadata(config: &DaemonConfig, prefix: &str) -> BTreeMap<String, Str
     put("scene", config.scene.display().to_string());
     // f64's Display is the shortest string that reads back to the same bits.
     put("rate_hz", config.rate_hz.to_string());
-    put("mode", mode_word(config.mode).into());
-    put(
-        "force_source",
-        match config.force_source {
-            ForceSource::RobotSensor => "sensor",
-            ForceSource::ServoCf => "servo_cf",
-        }
-        .into(),
-    );
-    put("qp_backend", qp_word(config.qp_backend).into());
-    put(
-        "robot",
-        match config.backend {
-            BackendKind::Sim => "sim",
-            BackendKind::Kinematic => "kinematic",
-        }
-        .into(),
-    );
+    put("mode", config.mode.word().into());
+    put("force_source", config.force_source.word().into());
+    put("qp_backend", qp_backend_word(config.qp_backend).into());
+    put("robot", config.backend.word().into());
     put("seed", config.seed.to_string());
     put("prefix", prefix.to_owned());
     m
@@ -150,44 +124,31 @@ pub struct RecordedRun {
 impl RecordedRun {
     /// From the `vfd` metadata record.
     pub fn from_metadata(m: &BTreeMap<String, String>) -> Result<Self, MetadataError> {
-        let get = |key: &'static str| {
-            m.get(key).map(String::as_str).ok_or(MetadataError {
+        // A key's value read by `parse` (a number, or the command line's word).
+        fn entry<T>(
+            m: &BTreeMap<String, String>,
+            key: &'static str,
+            parse: fn(&str) -> Option<T>,
+        ) -> Result<T, MetadataError> {
+            let v = m.get(key).map(String::as_str).ok_or(MetadataError {
                 record: RUN_METADATA,
                 key,
                 message: "missing".into(),
+            })?;
+            parse(v).ok_or_else(|| MetadataError {
+                record: RUN_METADATA,
+                key,
+                message: format!("'{v}' is not a value this vfd reads"),
             })
-        };
-        let bad = |key: &'static str, v: &str| MetadataError {
-            record: RUN_METADATA,
-            key,
-            message: format!("'{v}' is not a value this vfd reads"),
-        };
-        let rate = get("rate_hz")?;
-        let seed = get("seed")?;
+        }
         Ok(Self {
-            rate_hz: rate.parse().map_err(|_| bad("rate_hz", rate))?,
-            mode: match get("mode")? {
-                "hands-on" => Mode::HandsOn,
-                "teleop" => Mode::Teleop,
-                v => return Err(bad("mode", v)),
-            },
-            force_source: match get("force_source")? {
-                "sensor" => ForceSource::RobotSensor,
-                "servo_cf" => ForceSource::ServoCf,
-                v => return Err(bad("force_source", v)),
-            },
-            qp_backend: match get("qp_backend")? {
-                "dense" => QpBackend::Dense,
-                "clarabel" => QpBackend::Clarabel,
-                v => return Err(bad("qp_backend", v)),
-            },
-            robot: match get("robot")? {
-                "sim" => BackendKind::Sim,
-                "kinematic" => BackendKind::Kinematic,
-                v => return Err(bad("robot", v)),
-            },
-            seed: seed.parse().map_err(|_| bad("seed", seed))?,
-            vfd_version: get("vfd_version")?.to_owned(),
+            rate_hz: entry(m, "rate_hz", |v| v.parse().ok())?,
+            mode: entry(m, "mode", Mode::from_word)?,
+            force_source: entry(m, "force_source", ForceSource::from_word)?,
+            qp_backend: entry(m, "qp_backend", qp_backend_from_word)?,
+            robot: entry(m, "robot", BackendKind::from_word)?,
+            seed: entry(m, "seed", |v| v.parse().ok())?,
+            vfd_version: entry(m, "vfd_version", |v| Some(v.to_owned()))?,
         })
     }
 }

@@ -39,6 +39,7 @@
 mod cycle;
 mod export;
 mod metadata;
+mod raw;
 mod scene_files;
 mod stream;
 mod writer;
@@ -49,6 +50,7 @@ pub use metadata::{
     MetadataError, RUN_METADATA, RecordedRun, SCENE_METADATA, check_scene, run_metadata,
     scene_metadata,
 };
+pub(crate) use raw::bytes_of;
 pub use scene_files::{
     ReferencedFile, SCENE_ATTACHMENT, SCENE_FILE_PREFIX, SceneFiles, SceneFilesError,
 };

@@ -20,6 +20,7 @@ use crate::wire::{FIXTURE_STATE_VERSION, FixtureState};
 
 use super::cycle::{CYCLE_INPUT_VERSION, CycleInput};
 use super::export::ExportError;
+use super::raw::from_bytes;
 use super::writer::CYCLE_TOPIC;
 
 /// One item of a recording.
@@ -41,21 +42,6 @@ pub enum RecordItem {
     },
     /// A cycle record.
     Cycle(Box<(CycleInput, FixtureState)>),
-}
-
-/// A plain `#[repr(C)]` record from its bytes (any bit pattern is a valid value of
-/// its integer and float fields).
-pub(crate) fn from_bytes<T: Copy>(bytes: &[u8], zero: T) -> T {
-    let mut out = zero;
-    let n = size_of::<T>().min(bytes.len());
-    // SAFETY: `T` is one of this crate's `#[repr(C)]` records of integers and floats
-    // (no padding, no references, every bit pattern valid); at most `size_of::<T>()`
-    // bytes are copied into it from a slice at least that long.
-    #[allow(unsafe_code)]
-    unsafe {
-        std::ptr::copy_nonoverlapping(bytes.as_ptr(), (&raw mut out).cast::<u8>(), n);
-    }
-    out
 }
 
 /// A recording, streamed from its file.
@@ -113,6 +99,12 @@ impl RecordStream {
 
     /// The next item, `None` at the end (complete or cut).
     pub fn next_item(&mut self) -> Option<Result<RecordItem, ExportError>> {
+        self.next_record(true)
+    }
+
+    /// The next item; attachments and metadata only when `all` (else skipped
+    /// without copying them: the scene's meshes are megabytes).
+    fn next_record(&mut self, all: bool) -> Option<Result<RecordItem, ExportError>> {
         while !self.ended {
             let event = match self.reader.next_event() {
                 None => {
@@ -156,13 +148,13 @@ impl RecordStream {
                         Record::Channel(c) if c.topic == CYCLE_TOPIC => {
                             self.cycle_channels.insert(c.id);
                         }
-                        Record::Attachment { header, data, .. } => {
+                        Record::Attachment { header, data, .. } if all => {
                             return Some(Ok(RecordItem::Attachment {
                                 name: header.name,
                                 data: data.into_owned(),
                             }));
                         }
-                        Record::Metadata(m) => {
+                        Record::Metadata(m) if all => {
                             return Some(Ok(RecordItem::Metadata {
                                 name: m.name,
                                 entries: m.metadata,
@@ -188,7 +180,7 @@ impl RecordStream {
     /// The next cycle record, skipping attachments and metadata.
     pub fn next_cycle(&mut self) -> Option<Result<Box<(CycleInput, FixtureState)>, ExportError>> {
         loop {
-            match self.next_item()? {
+            match self.next_record(false)? {
                 Ok(RecordItem::Cycle(c)) => return Some(Ok(c)),
                 Ok(_) => {}
                 Err(e) => return Some(Err(e)),

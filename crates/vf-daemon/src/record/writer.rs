@@ -18,6 +18,7 @@ use crate::view::{SceneView, ViewChannels};
 use crate::wire::FixtureState;
 
 use super::cycle::CycleInput;
+use super::raw::bytes_of;
 use super::scene_files::{SCENE_ATTACHMENT, SceneFiles};
 
 /// Records the ring between the IO thread and the recorder holds (about 1 s at 1 kHz).
@@ -55,18 +56,6 @@ pub struct RecordSummary {
     pub error: Option<String>,
     /// Bytes of the finished file.
     pub bytes: u64,
-}
-
-/// The bytes of a `#[repr(C)]` record of plain fields without padding.
-fn bytes_of<T: Copy>(value: &T) -> &[u8] {
-    // SAFETY: `T` is one of this crate's `#[repr(C)]` records of integers and floats
-    // whose sizes are asserted to equal the sum of their fields (no padding bytes, so
-    // every byte is initialised); the slice covers exactly the value and lives as long
-    // as the borrow.
-    #[allow(unsafe_code)]
-    unsafe {
-        std::slice::from_raw_parts((value as *const T).cast::<u8>(), size_of::<T>())
-    }
 }
 
 /// A running recorder: its thread, its stop flag.

@@ -2,6 +2,7 @@
 //! the first field that differs (`contacts[3].slack_m`, `dq[2]`), from the wire
 //! layout tables ([`crate::wire::layout`]).
 
+use crate::record::bytes_of;
 use crate::wire::FixtureState;
 use crate::wire::layout::{TypeLayout, wire_layouts};
 
@@ -43,20 +44,6 @@ pub struct StateDiffer {
 impl Default for StateDiffer {
     fn default() -> Self {
         Self::new()
-    }
-}
-
-fn bytes_of(state: &FixtureState) -> &[u8] {
-    // SAFETY: `FixtureState` is `#[repr(C)]` of integers and floats with explicit
-    // padding fields (its size equals the sum of its fields', checked by the layout
-    // tests), so every byte is initialised; the slice covers the value and lives as
-    // long as the borrow.
-    #[allow(unsafe_code)]
-    unsafe {
-        std::slice::from_raw_parts(
-            (state as *const FixtureState).cast::<u8>(),
-            size_of::<FixtureState>(),
-        )
     }
 }
 

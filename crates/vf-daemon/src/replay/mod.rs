@@ -51,15 +51,12 @@ use std::path::PathBuf;
 /// A replay could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    /// The file could not be read.
-    #[error("{path}: {message}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// What failed.
-        message: String,
-    },
-    /// The file is not a recording this vfd replays.
+    /// The file could not be read, or is not a recording of this version (the
+    /// reader's own error, naming the file).
+    #[error(transparent)]
+    Read(#[from] crate::record::ExportError),
+    /// The recording's metadata, scene files or a record's codes are not what this
+    /// vfd replays.
     #[error("{path}: {message}")]
     Format {
         /// The file.

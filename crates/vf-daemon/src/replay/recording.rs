@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::record::{
-    CycleInput, ExportError, RUN_METADATA, RecordItem, RecordStream, RecordedRun, SCENE_METADATA,
-    SceneFiles, read_cycles,
+    CycleInput, RUN_METADATA, RecordItem, RecordStream, RecordedRun, SCENE_METADATA, SceneFiles,
+    read_cycles,
 };
 use crate::wire::FixtureState;
 
@@ -40,9 +40,9 @@ impl Recording {
         // before any message): read up to the first cycle record.
         let mut attachments: BTreeMap<String, Vec<u8>> = BTreeMap::new();
         let mut metadata: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
-        let mut stream = RecordStream::open(path).map_err(|e| from_export(path, e))?;
+        let mut stream = RecordStream::open(path)?;
         while let Some(item) = stream.next_item() {
-            match item.map_err(|e| from_export(path, e))? {
+            match item? {
                 RecordItem::Attachment { name, data } => {
                     attachments.insert(name, data);
                 }
@@ -72,25 +72,12 @@ impl Recording {
 
     /// The cycle records, streamed from the file in order.
     pub fn cycles(&self) -> Result<RecordStream, ReplayError> {
-        RecordStream::open(&self.path).map_err(|e| from_export(&self.path, e))
+        Ok(RecordStream::open(&self.path)?)
     }
 
     /// Every cycle record in memory, and whether the file was complete (for tests
     /// and short files; a long recording is better streamed with [`Self::cycles`]).
     pub fn read_cycles(&self) -> Result<(Vec<(CycleInput, FixtureState)>, bool), ReplayError> {
-        read_cycles(&self.path).map_err(|e| from_export(&self.path, e))
-    }
-}
-
-fn from_export(path: &Path, e: ExportError) -> ReplayError {
-    match e {
-        ExportError::Io { message, .. } => ReplayError::Io {
-            path: path.to_owned(),
-            message,
-        },
-        ExportError::Format { message, .. } => ReplayError::Format {
-            path: path.to_owned(),
-            message,
-        },
+        Ok(read_cycles(&self.path)?)
     }
 }

@@ -132,7 +132,7 @@ pub fn replay(
 pub fn replay_into(
     recording: &Recording,
     options: &ReplayOptions,
-    mut sink: &mut dyn ReplaySink,
+    sink: &mut dyn ReplaySink,
 ) -> Result<ReplayReport, ReplayError> {
     let started = Instant::now();
     let mut thread = build(recording)?;
@@ -183,7 +183,7 @@ pub fn replay_into(
             &mut report,
             rx,
             run_started,
-            &mut sink,
+            sink,
         );
         (driven, reader.join().unwrap_or(false))
     });
@@ -208,7 +208,7 @@ fn drive(
     report: &mut ReplayReport,
     records: std::sync::mpsc::Receiver<Vec<CycleResult>>,
     run_started: Instant,
-    sink: &mut &mut dyn ReplaySink,
+    sink: &mut dyn ReplaySink,
 ) -> Result<(), ReplayError> {
     let mut r = Replayer {
         recording,
@@ -224,10 +224,7 @@ fn drive(
     // By reference: a record is about 9 KB, not worth a copy per cycle.
     for batch in records {
         for record in &batch {
-            let (input, state) = record.as_ref().map_err(|e| ReplayError::Format {
-                path: recording.path.clone(),
-                message: e.to_string(),
-            })?;
+            let (input, state) = record.as_ref().map_err(|e| ReplayError::Read(e.clone()))?;
             r.record(input, state)?;
         }
     }
@@ -235,19 +232,19 @@ fn drive(
 }
 
 /// The replay's state between records.
-struct Replayer<'a, 'b> {
+struct Replayer<'a> {
     recording: &'a Recording,
     options: &'a ReplayOptions,
     thread: &'a mut ControlThread,
     report: &'a mut ReplayReport,
     run_started: Instant,
-    sink: &'a mut &'b mut dyn ReplaySink,
+    sink: &'a mut dyn ReplaySink,
     differ: StateDiffer,
     t0_ns: Option<u64>,
     stopped: bool,
 }
 
-impl Replayer<'_, '_> {
+impl Replayer<'_> {
     /// One record: checked, loaded, replayed, compared.
     fn record(&mut self, input: &CycleInput, state: &FixtureState) -> Result<(), ReplayError> {
         let index = self.report.recorded;
