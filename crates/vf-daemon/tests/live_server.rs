@@ -43,6 +43,8 @@ impl Feeder {
         let addr = p.local_addr();
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
+        let started = Arc::new(AtomicBool::new(false));
+        let first = Arc::clone(&started);
         let thread = std::thread::spawn(move || {
             let mut s = FixtureState::zeroed();
             let mut k = 0;
@@ -51,12 +53,18 @@ impl Feeder {
                 s.seq = k;
                 s.time_ns = 1_000_000 * k;
                 p.publish(&s);
+                first.store(true, Ordering::Release);
                 if !period.is_zero() {
                     std::thread::sleep(period);
                 }
             }
             p
         });
+        // A record is out before any client connects (on a loaded machine the
+        // thread may start late), so that the server has a newest time to stamp with.
+        while !started.load(Ordering::Acquire) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
         Self { addr, stop, thread }
     }
 
