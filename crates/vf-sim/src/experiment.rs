@@ -119,6 +119,16 @@ pub enum ExperimentError {
         /// What failed.
         message: String,
     },
+    /// The scene file, or a file it names, did not load (the source says which file
+    /// and field; an unreadable file keeps its `std::io::Error` in the chain).
+    #[error("scene {path}: {source}")]
+    Load {
+        /// The scene file.
+        path: PathBuf,
+        /// The loader's error.
+        #[source]
+        source: Box<vf_core::scene::SceneLoadError>,
+    },
     /// A configuration value is out of range.
     #[error("experiment setting {field} = {value}: {reason}")]
     Config {
@@ -218,9 +228,41 @@ fn synthetic_fiducials(scene: &Scene) -> Vec<Point3<f64>> {
     ]
 }
 
+/// The seed of the simulated registration of the experiment's `index`-th scene (the
+/// rule of the `experiment` binary; the Python bindings use it too, so that one scene
+/// run from either gets the same registration).
+pub fn registration_seed(config: &ExperimentConfig, index: usize) -> u64 {
+    config.seed ^ (index as u64 + 1)
+}
+
 /// Loads a scene file as ground truth and builds the controller's registered copy
 /// (`seed` draws the fiducial localisation errors).
 pub fn prepare_scene(
+    path: &Path,
+    config: &ExperimentConfig,
+    seed: u64,
+) -> Result<ExperimentScene, ExperimentError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::Load {
+        path: path.to_owned(),
+        source: Box::new(vf_core::scene::SceneLoadError::Io {
+            path: path.to_owned(),
+            source: e,
+        }),
+    })?;
+    let file: SceneFile = toml::from_str(&text).map_err(|e| ExperimentError::Load {
+        path: path.to_owned(),
+        source: Box::new(vf_core::scene::SceneLoadError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        }),
+    })?;
+    prepare_scene_from_file(file, path, config, seed)
+}
+
+/// [`prepare_scene`] from an already parsed (and possibly edited) scene file; `path`
+/// is the file's path (relative data paths resolve against its folder).
+pub fn prepare_scene_from_file(
+    file: SceneFile,
     path: &Path,
     config: &ExperimentConfig,
     seed: u64,
@@ -229,9 +271,11 @@ pub fn prepare_scene(
         path: path.to_owned(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-    let file: SceneFile = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
-    let truth = Scene::from_file(file.clone(), path).map_err(|e| err(e.to_string()))?;
+    let load_err = |e: vf_core::scene::SceneLoadError| ExperimentError::Load {
+        path: path.to_owned(),
+        source: Box::new(e),
+    };
+    let truth = Scene::from_file(file.clone(), path).map_err(load_err)?;
     if truth.anatomy.is_empty() {
         return Err(err("the experiment needs at least one anatomy mesh".into()));
     }
@@ -269,7 +313,7 @@ pub fn prepare_scene(
             t.translation.z / unit,
         ],
     });
-    let control = Scene::from_file(control_file, path).map_err(|e| err(e.to_string()))?;
+    let control = Scene::from_file(control_file, path).map_err(load_err)?;
     Ok(ExperimentScene {
         name: truth.name.clone(),
         truth,

@@ -76,7 +76,9 @@ pub struct ExportCounts {
     pub complete: bool,
 }
 
-fn name<T: Copy>(
+/// The name of a wire code (`Enabled`, `CommandTimeout`), or `unknown(N)` for a code
+/// this build does not know.
+pub fn code_name<T: Copy>(
     code: u32,
     from: fn(u32) -> Result<T, crate::wire::UnknownCode>,
     n: fn(T) -> &'static str,
@@ -127,7 +129,7 @@ pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportEr
     e.push_str("seq,time_ns,what,value\n");
     let mut constraints = 0;
     let mut events = 0;
-    let mut last: Option<(u32, u32, u64, u64, u32, u32)> = None;
+    let mut last: Option<EventKey> = None;
     let mut cycles = 0usize;
     let mut next = first;
     while let Some(record) = next {
@@ -143,17 +145,17 @@ pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportEr
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.seq,
             s.time_ns,
-            name(
+            code_name(
                 s.operating_state,
                 OperatingStateCode::from_code,
                 OperatingStateCode::name
             ),
-            name(s.mode, ModeCode::from_code, ModeCode::name),
-            name(s.safety, SafetyCode::from_code, SafetyCode::name),
-            name(s.limiter.code, LimiterCode::from_code, LimiterCode::name),
-            name(s.hold.code, HoldCode::from_code, HoldCode::name),
+            code_name(s.mode, ModeCode::from_code, ModeCode::name),
+            code_name(s.safety, SafetyCode::from_code, SafetyCode::name),
+            code_name(s.limiter.code, LimiterCode::from_code, LimiterCode::name),
+            code_name(s.hold.code, HoldCode::from_code, HoldCode::name),
             s.attempt,
-            name(s.solver, SolverCode::from_code, SolverCode::name),
+            code_name(s.solver, SolverCode::from_code, SolverCode::name),
             s.iterations,
             s.tip_error_m,
             s.path.progress,
@@ -196,51 +198,10 @@ pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportEr
             );
             constraints += 1;
         }
-        let now = (
-            input.enabled,
-            input.mode,
-            input.enable_epoch,
-            input.gains_epoch,
-            s.operating_state,
-            s.safety,
-        );
-        let before = last.unwrap_or((u32::MAX, u32::MAX, u64::MAX, u64::MAX, u32::MAX, u32::MAX));
-        let mut event = |what: &str, value: String| {
+        cycle_events(&mut last, input, s, &mut |what, value| {
             let _ = writeln!(e, "{},{},{what},{value}", s.seq, s.time_ns);
             events += 1;
-        };
-        if now.0 != before.0 || now.2 != before.2 {
-            event("enabled", (input.enabled != 0).to_string());
-        }
-        if now.1 != before.1 {
-            event(
-                "mode",
-                name(input.mode, ModeCode::from_code, ModeCode::name),
-            );
-        }
-        if now.3 != before.3 {
-            event(
-                "gains",
-                format!("{} {} {}", input.gains[0], input.gains[1], input.gains[2]),
-            );
-        }
-        if now.4 != before.4 {
-            event(
-                "operating_state",
-                name(
-                    s.operating_state,
-                    OperatingStateCode::from_code,
-                    OperatingStateCode::name,
-                ),
-            );
-        }
-        if now.5 != before.5 {
-            event(
-                "safety",
-                name(s.safety, SafetyCode::from_code, SafetyCode::name),
-            );
-        }
-        last = Some(now);
+        });
         if c.len() + k.len() + e.len() > CSV_FLUSH_BYTES {
             flush([&mut c, &mut k, &mut e], &mut files)?;
         }
@@ -259,4 +220,60 @@ pub fn export_csv(recording: &Path, dir: &Path) -> Result<ExportCounts, ExportEr
         events,
         complete: stream.complete(),
     })
+}
+
+/// What `events.csv` compares between cycles: the clients' intent (enabled, mode,
+/// enable and gains epochs) and the daemon's operating state and safety code.
+pub type EventKey = (u32, u32, u64, u64, u32, u32);
+
+/// Calls `event(what, value)` for each change of the clients' intent and of the
+/// operating state and safety code since `last` (every one for the first cycle), the
+/// rows of `events.csv`, and updates `last`.
+pub fn cycle_events(
+    last: &mut Option<EventKey>,
+    input: &CycleInput,
+    s: &FixtureState,
+    event: &mut dyn FnMut(&'static str, String),
+) {
+    let now = (
+        input.enabled,
+        input.mode,
+        input.enable_epoch,
+        input.gains_epoch,
+        s.operating_state,
+        s.safety,
+    );
+    let before = last.unwrap_or((u32::MAX, u32::MAX, u64::MAX, u64::MAX, u32::MAX, u32::MAX));
+    if now.0 != before.0 || now.2 != before.2 {
+        event("enabled", (input.enabled != 0).to_string());
+    }
+    if now.1 != before.1 {
+        event(
+            "mode",
+            code_name(input.mode, ModeCode::from_code, ModeCode::name),
+        );
+    }
+    if now.3 != before.3 {
+        event(
+            "gains",
+            format!("{} {} {}", input.gains[0], input.gains[1], input.gains[2]),
+        );
+    }
+    if now.4 != before.4 {
+        event(
+            "operating_state",
+            code_name(
+                s.operating_state,
+                OperatingStateCode::from_code,
+                OperatingStateCode::name,
+            ),
+        );
+    }
+    if now.5 != before.5 {
+        event(
+            "safety",
+            code_name(s.safety, SafetyCode::from_code, SafetyCode::name),
+        );
+    }
+    *last = Some(now);
 }

@@ -45,7 +45,9 @@ mod stream;
 mod writer;
 
 pub use cycle::{CYCLE_INPUT_VERSION, CycleInput, InputCode};
-pub use export::{ExportCounts, ExportError, export_csv, read_cycles};
+pub use export::{
+    EventKey, ExportCounts, ExportError, code_name, cycle_events, export_csv, read_cycles,
+};
 pub use metadata::{
     MetadataError, RUN_METADATA, RecordedRun, SCENE_METADATA, check_scene, run_metadata,
     scene_metadata,

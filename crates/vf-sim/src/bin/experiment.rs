@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use vf_sim::experiment::{
-    ExperimentConfig, ExperimentScene, prepare_scene, run_trials, trial_specs,
+    ExperimentConfig, ExperimentScene, prepare_scene, registration_seed, run_trials, trial_specs,
 };
 use vf_sim::record::TrialEnd;
 use vf_sim::report::{RunInfo, SceneInfo, write_report};
@@ -92,7 +92,7 @@ fn main() -> ExitCode {
     let mut scenes: Vec<ExperimentScene> = Vec::new();
     for (i, file) in scene_files.iter().enumerate() {
         let t0 = Instant::now();
-        match prepare_scene(file, &args.config, args.config.seed ^ (i as u64 + 1)) {
+        match prepare_scene(file, &args.config, registration_seed(&args.config, i)) {
             Ok(s) => {
                 println!(
                     "scene {}: {} triangles, path {:.1} mm, registration FRE {:.3} mm, TRE at the path {:.3} mm RMS (loaded in {:.1?})",

@@ -8,7 +8,7 @@ use super::SimSetupError;
 /// prismatic joint moves it by `F / servo_stiffness`, whatever the link masses. The
 /// defaults model a stiff, gravity-compensated, non-backdrivable research robot like
 /// the Steady-Hand (see `docs/simulator.md` for where each number comes from).
-#[derive(serde::Deserialize, Clone, Debug, PartialEq)]
+#[derive(serde::Deserialize, serde::Serialize, Clone, Debug, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimSettings {
     /// Physics rate (Hz, >= 1000 recommended, > 0). Default 1000.
