@@ -9,8 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vf_daemon::ipc::{ClientOptions, DaemonStatus, Gains, IpcError};
 use vf_daemon::wire::{
-    FixtureState, HoldCode, LimiterCode, ModeCode, OperatingStateCode, RejectReason, Response,
-    SafetyCode, SolverCode,
+    FixtureState, HoldCode, LimiterCode, ModeCode, OperatingStateCode, PATH_AT_END, RejectReason,
+    Response, SafetyCode, SolverCode,
 };
 
 use vf_daemon::record::code_name;
@@ -475,6 +475,35 @@ impl State {
     #[getter]
     fn path_length_m(&self) -> f64 {
         self.inner.path.length_m
+    }
+
+    /// Unit tangent of the path at the tip's closest point, `(3,)` robot frame (NaN
+    /// when the projection is not valid).
+    #[getter]
+    fn path_tangent<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let t = if self.inner.path.valid != 0 {
+            self.inner.path.tangent_robot
+        } else {
+            [f64::NAN; 3]
+        };
+        array(py, t.to_vec(), &[3])
+    }
+
+    /// The tip's closest path point, `(3,)` m, robot frame (NaN when not valid).
+    #[getter]
+    fn path_point<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let p = if self.inner.path.valid != 0 {
+            self.inner.path.closest_point_robot_m
+        } else {
+            [f64::NAN; 3]
+        };
+        array(py, p.to_vec(), &[3])
+    }
+
+    /// Whether the tip's closest path point is the end of the path.
+    #[getter]
+    fn at_end(&self) -> bool {
+        self.inner.path.valid != 0 && self.inner.path.flags & PATH_AT_END != 0
     }
 
     /// What limited the motion (`None`, `Boundary`, `Joint`, `Hold`, ...).

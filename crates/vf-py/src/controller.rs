@@ -445,3 +445,48 @@ impl StepResult {
         )
     }
 }
+
+/// Benchmark reference: a fresh controller of `scene` stepped from Rust through the
+/// inputs `q` (`(N, dof)`) and `force` (`(N, 3)`, hands-on), the wall time of each
+/// `Controller::step` call, s. `scripts/bench_python.py` replays the inputs of a
+/// Python loop through it, so both do the same steps.
+#[pyfunction]
+#[pyo3(name = "_bench_step_loop_s")]
+pub(crate) fn bench_step_loop_s(
+    py: Python<'_>,
+    scene: &Scene,
+    q: &Bound<'_, PyAny>,
+    force: &Bound<'_, PyAny>,
+) -> PyResult<Vec<f64>> {
+    use crate::convert::{Batch, joints, points};
+    let s = scene.inner.clone();
+    let qs = match joints(q, "q", s.robot.dof())? {
+        Batch::One(q) => vec![q],
+        Batch::Many(v) => v,
+    };
+    let fs = match points(force, "force")? {
+        Batch::One(f) => vec![f],
+        Batch::Many(v) => v,
+    };
+    if fs.len() != qs.len() {
+        return Err(raise(
+            Kind::Shape,
+            format!("q has {} rows, force {}", qs.len(), fs.len()),
+        ));
+    }
+    let mut ctl = vf_core::controller::Controller::new(&s, ControllerOptions::default())
+        .map_err(|e| raise(Kind::Controller, e.to_string()))?;
+    Ok(py.detach(move || {
+        qs.iter()
+            .zip(&fs)
+            .map(|(q, f)| {
+                let input = OperatorInput::HandsOn {
+                    force_tool_n: f.coords,
+                };
+                let t0 = std::time::Instant::now();
+                std::hint::black_box(ctl.step(&s, q, &input));
+                t0.elapsed().as_secs_f64()
+            })
+            .collect()
+    }))
+}

@@ -157,3 +157,39 @@ pub(crate) fn link_poses<'py>(
     }
     array(py, out, &[n, 4, 4])
 }
+
+/// Benchmark reference: the pure Rust loop of a batched FK (one workspace, FK of each
+/// row of `q` (`(N, dof)`) and its tool pose written into a preallocated buffer),
+/// timed `repeats` times; the seconds of each repeat. `scripts/bench_python.py`
+/// compares `Scene.fk` on the same batch with it.
+#[pyfunction]
+#[pyo3(name = "_bench_fk_loop_s")]
+pub(crate) fn bench_fk_loop_s(
+    py: Python<'_>,
+    scene: &crate::scene::Scene,
+    q: &Bound<'_, PyAny>,
+    repeats: usize,
+) -> PyResult<Vec<f64>> {
+    let s = scene.inner.clone();
+    let qs = match joints(q, "q", s.robot.dof())? {
+        Batch::One(q) => vec![q],
+        Batch::Many(v) => v,
+    };
+    Ok(py.detach(move || {
+        let mut ws = KinematicsWorkspace::new(&s.robot);
+        let mut out = vec![0.0; 16 * qs.len()];
+        let tool = s.robot.tool_link();
+        (0..repeats)
+            .map(|_| {
+                let t0 = std::time::Instant::now();
+                for (q, o) in qs.iter().zip(out.chunks_exact_mut(16)) {
+                    if s.robot.forward_kinematics(&mut ws, q).is_ok() {
+                        o.copy_from_slice(&pose_matrix(ws.link_pose(tool)));
+                    }
+                }
+                std::hint::black_box(&out);
+                t0.elapsed().as_secs_f64()
+            })
+            .collect()
+    }))
+}

@@ -64,6 +64,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(registration::expected_fre_rms, m)?)?;
     m.add_class::<controller::Controller>()?;
     m.add_class::<controller::StepResult>()?;
+    m.add_function(wrap_pyfunction!(controller::bench_step_loop_s, m)?)?;
+    m.add_function(wrap_pyfunction!(kinematics::bench_fk_loop_s, m)?)?;
     m.add_function(wrap_pyfunction!(sim::run_experiment, m)?)?;
     m.add_function(wrap_pyfunction!(sim::setting_names, m)?)?;
     m.add_class::<client::Client>()?;

@@ -197,6 +197,6 @@ def run_trial(
         only_subjects=[subject],
         only_trials=[trial],
     )
-    row = e.trials.iloc[0].to_dict()
+    row = {str(k): v for k, v in e.trials.iloc[0].to_dict().items()}
     prof = e.profiles.drop(columns=["scene", "subject", "trial", "mode"]).reset_index(drop=True)
     return Trial(summary=row, profile=prof)
