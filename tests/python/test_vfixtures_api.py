@@ -148,7 +148,8 @@ def test_registration_recovers_a_known_transform():
     assert reg.fre_rms_m < 1e-12
     np.testing.assert_allclose(reg.tre(a[:2], b[:2]), 0.0, atol=1e-12)
     assert vfixtures.expected_fre_rms(5, 0.001) == pytest.approx(np.sqrt(0.6) * 0.001)
-    assert vfixtures.expected_tre_rms(a, 0.001, a.mean(axis=0)).shape == (1,)
+    assert isinstance(vfixtures.expected_tre_rms(a, 0.001, a.mean(axis=0)), float)
+    assert vfixtures.expected_tre_rms(a, 0.001, a[:3]).shape == (3,)
 
 
 # --- the controller ------------------------------------------------------------------

@@ -4,7 +4,7 @@ use numpy::PyArrayDyn;
 use pyo3::prelude::*;
 use vf_core::registration::{RigidRegistration, register_rigid};
 
-use crate::convert::{array, point_list, points_array, pose_array};
+use crate::convert::{Batch, array, point_list, points_array, pose_array};
 use crate::errors::{Kind, raise};
 
 /// A rigid registration `to = T from` (least squares over the fiducial pairs, with
@@ -41,17 +41,10 @@ impl Registration {
         py: Python<'py>,
         points: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let single = point_list(points, "points")?;
         let t = &self.inner.t_to_from;
-        let mapped: Vec<[f64; 3]> = single.iter().map(|p| (t * p).coords.into()).collect();
-        let shape_one = crate::convert::f64_array(points, "points")?
-            .as_array()
-            .ndim()
-            == 1;
-        if shape_one {
-            array(py, mapped[0].to_vec(), &[3])
-        } else {
-            points_array(py, mapped.into_iter())
+        match crate::convert::points(points, "points")? {
+            Batch::One(p) => array(py, (t * p).coords.as_slice().to_vec(), &[3]),
+            Batch::Many(v) => points_array(py, v.iter().map(|p| (t * p).coords.into())),
         }
     }
 
@@ -108,27 +101,30 @@ pub(crate) fn register(
         .map_err(|e| raise(Kind::Registration, e.to_string()))
 }
 
-/// The expected RMS target registration error at each target (`(3,)` or `(N, 3)`, the
-/// fiducials' frame, m) for fiducials `(N, 3)` localised with an isotropic error of
-/// RMS length `fle_rms_m` (Fitzpatrick, West and Maurer 1998, first order).
+/// The expected RMS target registration error at a target (`(3,)`: a number) or at
+/// each of `(N, 3)` targets (an `(N,)` array), in the fiducials' frame, m, for
+/// fiducials `(N, 3)` localised with an isotropic error of RMS length `fle_rms_m`
+/// (Fitzpatrick, West and Maurer 1998, first order).
 #[pyfunction]
 pub(crate) fn expected_tre_rms<'py>(
     py: Python<'py>,
     fiducials: &Bound<'py, PyAny>,
     fle_rms_m: f64,
     targets: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+) -> PyResult<Py<PyAny>> {
     let f = point_list(fiducials, "fiducials")?;
-    let t = point_list(targets, "targets")?;
-    let mut out = Vec::with_capacity(t.len());
-    for p in &t {
-        out.push(
-            vf_core::registration::expected_tre_rms(&f, fle_rms_m, p)
-                .map_err(|e| raise(Kind::Registration, e.to_string()))?,
-        );
-    }
-    let n = out.len();
-    array(py, out, &[n])
+    let tre = |p: &nalgebra::Point3<f64>| {
+        vf_core::registration::expected_tre_rms(&f, fle_rms_m, p)
+            .map_err(|e| raise(Kind::Registration, e.to_string()))
+    };
+    Ok(match crate::convert::points(targets, "targets")? {
+        Batch::One(p) => tre(&p)?.into_pyobject(py)?.into_any().unbind(),
+        Batch::Many(v) => {
+            let out = v.iter().map(tre).collect::<PyResult<Vec<f64>>>()?;
+            let n = out.len();
+            array(py, out, &[n])?.into_any().unbind()
+        }
+    })
 }
 
 /// The expected RMS fiducial registration error of `n` fiducials localised with an
