@@ -53,6 +53,8 @@ use pyo3::prelude::*;
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MAX_DOF", vf_core::robot::MAX_DOF)?;
+    // The columns of the experiment's trials.csv (and of Experiment.trials).
+    m.add("TRIALS_COLUMNS", vf_sim::report::TRIALS_CSV_HEADER.to_vec())?;
     m.add_class::<scene::Scene>()?;
     m.add_class::<scene::Contacts>()?;
     m.add_class::<scene::Distances>()?;

@@ -25,6 +25,7 @@ __all__ = [
     "Scene",
     "State",
     "StepResult",
+    "TRIALS_COLUMNS",
     "__version__",
     "daemon_status",
     "expected_fre_rms",
@@ -36,6 +37,7 @@ __all__ = [
 ]
 __version__: str
 MAX_DOF: int
+TRIALS_COLUMNS: List[str]
 
 _Path = Union[str, os.PathLike[str]]
 _F64 = NDArray[np.float64]

@@ -37,26 +37,8 @@ PathLike = Union[str, "os.PathLike[str]"]
 #: The three modes of the paper, in the order of its tables.
 MODES = ("hands_on", "teleop", "freehand")
 
-#: The columns of the experiment's ``trials.csv``, in order.
-TRIALS_COLUMNS = (
-    "scene",
-    "subject",
-    "trial",
-    "mode",
-    "seed",
-    "avg_error_robot_mm",
-    "avg_error_tracker_mm",
-    "max_error_tracker_mm",
-    "execution_time_s",
-    "contacts",
-    "max_penetration_mm",
-    "min_clearance_mm",
-    "resyncs",
-    "end",
-    "end_limit_s",
-    "end_reason",
-    "profile_samples",
-)
+#: The columns of the experiment's ``trials.csv``, in order (the Rust CSV writer's).
+TRIALS_COLUMNS = tuple(_native.TRIALS_COLUMNS)
 
 
 def setting_names() -> list[str]:
