@@ -108,14 +108,33 @@ pub struct Client {
     prefix: String,
 }
 
+/// The error of a call on a closed client.
+fn closed(prefix: &str) -> PyErr {
+    raise(
+        Kind::DaemonNotRunning,
+        format!("the client of '{prefix}' was closed"),
+    )
+}
+
 impl Client {
     fn client(&mut self) -> PyResult<&mut vf_daemon::ipc::Client> {
-        self.inner.as_mut().ok_or_else(|| {
-            raise(
-                Kind::DaemonNotRunning,
-                format!("the client of '{}' was closed", self.prefix),
-            )
-        })
+        self.inner.as_mut().ok_or_else(|| closed(&self.prefix))
+    }
+
+    /// Runs `f` on the client without the GIL (a request waits for the daemon's
+    /// response, a `wait_state` for a state); the client moves into the call and back.
+    fn detached<T: Send>(
+        &mut self,
+        py: Python<'_>,
+        f: impl FnOnce(&mut vf_daemon::ipc::Client) -> T + Send,
+    ) -> PyResult<T> {
+        let mut c = Detached(self.inner.take().ok_or_else(|| closed(&self.prefix))?);
+        let (c, r) = py.detach(move || {
+            let r = f(&mut c.0);
+            (c, r)
+        });
+        self.inner = Some(c.0);
+        Ok(r)
     }
 }
 
@@ -197,13 +216,13 @@ impl Client {
     /// Requests ENABLE and takes the command lease. Raises LeaseHeld when another
     /// client holds it, DaemonNotRunning without a daemon.
     fn enable<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.client()?.enable().map_err(ipc_error)?;
+        let r = self.detached(py, |c| c.enable())?.map_err(ipc_error)?;
         response_dict(py, &r)
     }
 
     /// Requests DISABLE and releases the lease.
     fn disable<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.client()?.disable().map_err(ipc_error)?;
+        let r = self.detached(py, |c| c.disable())?.map_err(ipc_error)?;
         response_dict(py, &r)
     }
 
@@ -220,7 +239,9 @@ impl Client {
                 ));
             }
         };
-        let r = self.client()?.set_mode(m).map_err(ipc_error)?;
+        let r = self
+            .detached(py, move |c| c.set_mode(m))?
+            .map_err(ipc_error)?;
         response_dict(py, &r)
     }
 
@@ -239,13 +260,15 @@ impl Client {
             teleop_speed_m_per_s: teleop_speed.unwrap_or(f64::NAN),
             path_attraction_per_s: k_r.unwrap_or(f64::NAN),
         };
-        let r = self.client()?.set_gains(g).map_err(ipc_error)?;
+        let r = self
+            .detached(py, move |c| c.set_gains(g))?
+            .map_err(ipc_error)?;
         response_dict(py, &r)
     }
 
     /// Asks the daemon for its state and lease holder.
     fn ping<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.client()?.ping().map_err(ipc_error)?;
+        let r = self.detached(py, |c| c.ping())?.map_err(ipc_error)?;
         response_dict(py, &r)
     }
 
@@ -298,17 +321,7 @@ impl Client {
             ));
         }
         let t = Duration::from_secs_f64(timeout);
-        let mut c = Detached(self.inner.take().ok_or_else(|| {
-            raise(
-                Kind::DaemonNotRunning,
-                format!("the client of '{}' was closed", self.prefix),
-            )
-        })?);
-        let (c, result) = py.detach(move || {
-            let r = c.0.wait_state(t).map(|s| Box::new(*s));
-            (c, r)
-        });
-        self.inner = Some(c.0);
+        let result = self.detached(py, move |c| c.wait_state(t).map(|s| Box::new(*s)))?;
         result.map(|inner| State { inner }).map_err(ipc_error)
     }
 
