@@ -40,30 +40,40 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def median_us(xs) -> float:
-    return statistics.median(xs) * 1e6
+    return float(statistics.median(xs)) * 1e6
 
 
-def bench_step(steps: int) -> dict:
+def bench_step(steps: int, rounds: int) -> dict:
     scene = vfixtures.Scene.load(ROOT / "assets/scenes/nasal_phantom.toml")
-    ctl = vfixtures.Controller(scene)
-    q = scene.home_q.copy()
+    q0 = scene.home_q.copy()
     # The pull: 2 N along the path tangent at the start, in the tool frame, fixed for
     # the run (the same inputs are replayed in Rust).
-    t = scene.path.closest(scene.fk(q)[:3, 3]).tangent
-    force = scene.fk(q)[:3, :3].T @ (2.0 * t)
-    qs = np.empty((steps, scene.dof))
-    py_s = np.empty(steps)
+    t = scene.path.closest(scene.fk(q0)[:3, 3]).tangent
+    force = scene.fk(q0)[:3, :3].T @ (2.0 * t)
     clock = time.perf_counter
-    for i in range(steps):
-        qs[i] = q
-        t0 = clock()
-        r = ctl.step(q, force=force)
-        dq = r.dq
-        py_s[i] = clock() - t0
-        q = q + dq
-    rust_s = np.asarray(_native._bench_step_loop_s(scene, qs, np.tile(force, (steps, 1))))
-    return {"python_us": median_us(py_s), "rust_us": median_us(rust_s),
-            "steps": steps, "progress": r.path_progress}
+
+    def python_pass():
+        ctl = vfixtures.Controller(scene)
+        q = q0.copy()
+        qs = np.empty((steps, scene.dof))
+        dt = np.empty(steps)
+        for i in range(steps):
+            qs[i] = q
+            t0 = clock()
+            r = ctl.step(q, force=force)
+            dq = r.dq
+            dt[i] = clock() - t0
+            q = q + dq
+        return qs, dt, r
+
+    py, rust = [], []
+    for _ in range(rounds):  # alternated: a drift of the machine hits both
+        qs, dt, r = python_pass()
+        py.append(float(median_us(dt)))
+        rust.append(float(median_us(_native._bench_step_loop_s(scene, qs, np.tile(force, (steps, 1))))))
+    return {"python_us": statistics.median(py), "rust_us": statistics.median(rust),
+            "python_runs": py, "rust_runs": rust, "steps": steps,
+            "progress": r.path_progress}
 
 
 def bench_fk(n: int, repeats: int) -> dict:
@@ -157,9 +167,11 @@ def main() -> int:
     ap.add_argument("--roundtrip", type=Path, default=tgt / "release" / "examples" / "roundtrip")
     a = ap.parse_args()
     print(f"vfixtures {vfixtures.__version__}, Python {sys.version.split()[0]}, numpy {np.__version__}")
-    s = bench_step(a.steps)
-    print(f"Controller.step: Python {s['python_us']:.2f} µs, Rust {s['rust_us']:.2f} µs median "
-          f"over {s['steps']} steps: +{s['python_us'] - s['rust_us']:.2f} µs (limit +5)")
+    s = bench_step(a.steps, a.rounds)
+    print(f"Controller.step: Python {s['python_us']:.2f} µs, Rust {s['rust_us']:.2f} µs (medians "
+          f"of {a.rounds} alternated runs of {s['steps']} steps: Python "
+          f"{[round(x, 2) for x in s['python_runs']]}, Rust {[round(x, 2) for x in s['rust_runs']]}): "
+          f"{s['python_us'] - s['rust_us']:+.2f} µs (limit +5)")
     f = bench_fk(a.fk_n, a.repeats)
     print(f"batched FK of {f['n']}: Python {f['python_ms']:.3f} ms, Rust loop {f['rust_ms']:.3f} ms "
           f"median over {a.repeats}: {f['ratio']:.2f}x (limit 2x)")

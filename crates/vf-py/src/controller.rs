@@ -205,7 +205,7 @@ impl Controller {
         };
         let report = self.inner.step(&self.scene, &q, &input);
         Ok(StepResult {
-            report: Box::new(report.clone()),
+            report: Step::of(report),
             dof,
         })
     }
@@ -261,11 +261,73 @@ impl Controller {
     }
 }
 
+/// What a `StepResult` keeps of the core's `StepReport`: every field, with the pairs
+/// and forcing rows cut to their counts (the report's fixed arrays hold 64 pairs).
+struct Step {
+    dq: vf_core::robot::JointVector,
+    limiter: Limiter,
+    binding: Limiter,
+    attempt: Attempt,
+    forcing: Vec<RowKind>,
+    retries: usize,
+    step_scale: f64,
+    state: OperatingState,
+    tip_error_m: f64,
+    path: Option<vf_core::path::PathProjection>,
+    dp_desired: nalgebra::Vector3<f64>,
+    pairs: Vec<vf_core::geometry::ContactPair>,
+    pair_active: Vec<bool>,
+    pair_count: usize,
+    pairs_dropped: usize,
+    solver: Option<QpBackend>,
+    iterations: usize,
+    solve_time_s: f64,
+    step_time_s: f64,
+    slack_m: f64,
+    min_slack_after_m: f64,
+}
+
+impl Step {
+    fn of(r: &StepReport) -> Self {
+        Self {
+            dq: r.dq,
+            limiter: r.limiter,
+            binding: r.binding,
+            attempt: r.attempt,
+            forcing: r.forcing_rows().to_vec(),
+            retries: r.retries,
+            step_scale: r.step_scale,
+            state: r.state,
+            tip_error_m: r.tip_error_m,
+            path: r.path,
+            dp_desired: r.dp_desired,
+            pairs: r.pairs().to_vec(),
+            pair_active: r.pair_active[..r.pair_count].to_vec(),
+            pair_count: r.pair_count,
+            pairs_dropped: r.pairs_dropped,
+            solver: r.solver,
+            iterations: r.iterations,
+            solve_time_s: r.solve_time_s,
+            step_time_s: r.step_time_s,
+            slack_m: r.slack_m,
+            min_slack_after_m: r.min_slack_after_m,
+        }
+    }
+
+    fn pairs(&self) -> &[vf_core::geometry::ContactPair] {
+        &self.pairs
+    }
+
+    fn forcing_rows(&self) -> &[RowKind] {
+        &self.forcing
+    }
+}
+
 /// The result of one `Controller.step` (a copy of the core's step report; arrays are
 /// made when read). Lengths in m, times in s, robot frame.
 #[pyclass(module = "vfixtures._native", frozen)]
 pub struct StepResult {
-    report: Box<StepReport>,
+    report: Step,
     dof: usize,
 }
 

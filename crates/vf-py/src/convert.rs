@@ -4,7 +4,7 @@
 use nalgebra::{Point3, Vector3};
 use numpy::ndarray::{ArrayD, ArrayViewD, Dimension, IxDyn};
 use numpy::{
-    IntoPyArray, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
+    IntoPyArray, PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
     PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
@@ -110,6 +110,18 @@ fn rows<T>(
     what: &str,
     f: impl Fn(&[f64]) -> T,
 ) -> PyResult<Batch<T>> {
+    // The per-cycle case: one contiguous float64 vector of the right length.
+    if let Ok(a) = obj.cast::<PyArray1<f64>>() {
+        let r = a.readonly();
+        if let Ok(v) = r.as_slice()
+            && v.len() == k
+        {
+            if v.iter().all(|x| x.is_finite()) {
+                return Ok(Batch::One(f(v)));
+            }
+            check_finite(name, &r.as_array().into_dyn())?;
+        }
+    }
     let arr = f64_array(obj, name)?;
     let view = arr.as_array();
     let shape = view.shape().to_vec();
@@ -232,9 +244,20 @@ pub(crate) fn array<'py>(
     data: Vec<f64>,
     shape: &[usize],
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    if let [n] = shape
+        && *n == data.len()
+    {
+        return Ok(vector(py, &data));
+    }
     let a = ArrayD::from_shape_vec(IxDyn(shape), data)
         .map_err(|e| raise(Kind::Shape, format!("internal shape error: {e}")))?;
     Ok(a.into_pyarray(py))
+}
+
+/// A new 1-D float64 array with a copy of `data` (cheaper than wrapping a `Vec` for the
+/// short vectors of the per-cycle results).
+pub(crate) fn vector<'py>(py: Python<'py>, data: &[f64]) -> Bound<'py, PyArrayDyn<f64>> {
+    PyArray1::from_slice(py, data).to_dyn().clone()
 }
 
 /// A new array of `shape` owning `data`, for any numpy element type.
