@@ -145,6 +145,11 @@ fn rows<T>(
         }
         [_, m] if *m == k => {
             let mut out = Vec::with_capacity(shape[0]);
+            // A C-contiguous batch: rows straight from the buffer.
+            if let Some(flat) = view.as_slice() {
+                out.extend(flat.chunks_exact(k).map(&f));
+                return Ok(Batch::Many(out));
+            }
             for row in view.outer_iter() {
                 for (b, x) in buf.iter_mut().zip(row.iter()) {
                     *b = *x;
