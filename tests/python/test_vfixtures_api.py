@@ -173,10 +173,12 @@ def test_controller_moves_the_tip_along_the_path(scene):
     c = r.constraints
     assert c.active is not None and c.active.shape == (len(c),)
     assert r.dq.shape == (7,) and r.dp_desired.shape == (3,)
-    assert r.solver == "dense" and r.iterations >= 1 and r.step_time_s > 0
+    assert r.solver == "dense" and r.solver_status == "solved"
+    assert r.iterations >= 1 and r.step_time_s > 0 and r.solve_time_s > 0
     assert r.min_slack_after_m >= -2e-6
     # Holds and their reasons.
-    assert ctl.step(q).hold_reason == "no_input"
+    held = ctl.step(q)
+    assert (held.hold_reason, held.solver_status, held.solver) == ("no_input", "not_run", None)
     ctl.disable()
     h = ctl.step(q, force=[0, 0, 1.0])
     assert (h.state, h.hold_reason, h.limiter) == ("DISABLED", "disabled", "hold")

@@ -435,6 +435,20 @@ impl StepResult {
         self.report.solver.map(backend_name)
     }
 
+    /// The solve's outcome: `solved` (a backend produced `dq`), `infeasible` (no
+    /// attempt was feasible: the step held), `failed` (every backend failed: the step
+    /// held; `limiter_info["solver_error"]` says how), or `not_run` (the step held
+    /// before solving: no input, disabled, a bad joint value, ...).
+    #[getter]
+    fn solver_status(&self) -> &'static str {
+        match (&self.report.limiter, self.report.solver) {
+            (Limiter::Hold(HoldReason::Infeasible), _) => "infeasible",
+            (Limiter::Hold(HoldReason::Solver(_)), _) => "failed",
+            (_, Some(_)) => "solved",
+            (_, None) => "not_run",
+        }
+    }
+
     /// Solver iterations (all attempts).
     #[getter]
     fn iterations(&self) -> usize {
