@@ -330,49 +330,56 @@ def _is_broken(f: Future[Cell]) -> bool:
     return isinstance(f.exception(), BrokenProcessPool)
 
 
+def _isolated_cell(spec: Cell, conn: Any) -> None:
+    """The target of an isolated cell's process: its result through the pipe."""
+    try:
+        conn.send(_run_cell(spec))
+    finally:
+        conn.close()
+
+
 def _run_isolated(specs: Sequence[Cell], ctx: Any, report: Callable[[Cell], None]) -> None:
-    """Runs each cell alone in a fresh one-process pool (concurrently)."""
-    pools: Dict[Future[Cell], Tuple[Cell, ProcessPoolExecutor, List[Any]]] = {}
+    """Runs each cell alone in a process of its own (concurrently), its result coming
+    back through a pipe: a process that dies closes the pipe without a result, and its
+    exit code is read from the process this function started and joined (a pool's
+    worker may be reaped by the pool before its code can be read)."""
+    started: List[Tuple[Cell, Any, Any]] = []
     try:
         for spec in specs:
-            pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
-            f = pool.submit(_run_cell, spec)
-            # The process is started by the first submit; kept for its exit code.
-            pools[f] = (spec, pool, _pool_processes(pool))
-        pending = set(pools)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                spec, pool, procs = pools[f]
-                exc = f.exception()
-                if exc is None:
-                    warnings.warn(
-                        f"sweep: cell {spec['index']} was in flight when a worker process "
-                        f"died; re-run alone in a fresh process, it ran to its end",
-                        RuntimeWarning,
-                        stacklevel=4,
+            recv, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_isolated_cell, args=(spec, send), daemon=True)
+            proc.start()
+            send.close()
+            started.append((spec, proc, recv))
+        for spec, proc, recv in started:
+            result: Optional[Cell] = None
+            try:
+                result = recv.recv()
+            except EOFError:
+                pass
+            proc.join()
+            if result is None:
+                report(
+                    _failure(
+                        spec,
+                        "WorkerDied",
+                        f"the worker process died while running the cell "
+                        f"({_exit_text(proc.exitcode)}), also when re-run alone in a "
+                        f"fresh process",
                     )
-                    report(f.result())
-                elif isinstance(exc, BrokenProcessPool):
-                    for p in procs:
-                        p.join(timeout=5.0)
-                    codes = [p.exitcode for p in procs]
-                    code = next((c for c in codes if c not in (None, 0)), None)
-                    report(
-                        _failure(
-                            spec,
-                            "WorkerDied",
-                            f"the worker process died while running the cell "
-                            f"({_exit_text(code)}), also when re-run alone in a fresh "
-                            f"process",
-                        )
-                    )
-                else:
-                    report(_failure(spec, type(exc).__name__, str(exc)))
-                pool.shutdown(wait=True)
+                )
+                continue
+            warnings.warn(
+                f"sweep: cell {spec['index']} was in flight when a worker process died; "
+                f"re-run alone in a fresh process, it ran to its end",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+            report(result)
     except BaseException:
-        for _, pool, _ in pools.values():
-            _stop_pool(pool)
+        for _, proc, _ in started:
+            if proc.is_alive():
+                proc.terminate()
         raise
 
 
