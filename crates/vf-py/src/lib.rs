@@ -51,6 +51,10 @@ use pyo3::prelude::*;
 /// The native module (see the crate docs).
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // iceoryx2 logs a warning at every client's start when no config file exists (the
+    // defaults are what the daemon uses): errors only, unless IOX2_LOG_LEVEL says
+    // otherwise, as `vfd` does.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MAX_DOF", vf_core::robot::MAX_DOF)?;
     // The columns of the experiment's trials.csv (and of Experiment.trials).
