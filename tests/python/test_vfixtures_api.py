@@ -272,6 +272,8 @@ def test_bad_files_and_settings_raise_specific_errors(tmp_path, scene):
         vfixtures.run_experiment(PHANTOM, subjects=1, trials=1, settings={"k_d": 3.0})
     with pytest.raises(vfixtures.SettingError, match="margin_m"):
         vfixtures.run_experiment(PHANTOM, subjects=1, trials=1, settings={"margin_m": -1.0})
+    with pytest.raises(vfixtures.SettingError, match="control_rate_hz.*divide"):
+        vfixtures.run_trial(PHANTOM, settings={"rate_hz": 300.0})
     with pytest.raises(vfixtures.SettingError, match="backend"):
         vfixtures.Controller(scene, backend="osqp")
     with pytest.raises(vfixtures.RegistrationError, match="at least 3"):
@@ -339,6 +341,15 @@ def test_experiment_matches_the_experiment_binary(tmp_path):
     assert t.summary["avg_error_tracker_mm"] == row.avg_error_tracker_mm
     assert t.summary["seed"] == row.seed
     assert len(t.profile) == row.profile_samples
+
+
+def test_the_paper_rate_runs_the_controller_at_100_hz():
+    """`rate_hz` sets the controller's rate (the physics stays at 1 kHz): 100 control
+    periods, and as many 10 ms samples, per simulated second."""
+    t = vfixtures.run_trial(PHANTOM, "teleop", subject=3, settings={"rate_hz": 100.0, "time_limit_s": 1.0})
+    assert t.summary["end"] == "timed_out"
+    assert len(t.profile) == 100
+    np.testing.assert_allclose(np.diff(t.profile.time_s), 0.01, atol=1e-12)
 
 
 def test_long_work_releases_the_gil():

@@ -242,6 +242,9 @@ fn config_of(
     if !ov.sim.is_empty() {
         config.sim = merged(&config.sim, &ov.sim, "simulator settings")?;
     }
+    // The controller's rate goes through the experiment's own setting, which checks it
+    // against the physics rate (a whole number of physics steps per control period).
+    config.control_rate_hz = ov.controller.get("rate_hz").and_then(Value::as_f64);
     for (k, v) in &ov.experiment {
         match k.as_str() {
             "time_limit_s" => config.time_limit_s = *v,

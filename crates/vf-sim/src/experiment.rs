@@ -89,6 +89,11 @@ pub struct ExperimentConfig {
     pub sim: SimSettings,
     /// Worker threads (each trial also uses one simulator thread, in lockstep).
     pub workers: usize,
+    /// The controller's rate for every scene (Hz; the paper's is 100), replacing the
+    /// scenes' `controller.rate_hz`; `None` keeps each scene's. The physics keeps its
+    /// own rate ([`SimSettings::physics_rate_hz`]), which must be a whole multiple of
+    /// it: the simulator advances whole physics steps per control period.
+    pub control_rate_hz: Option<f64>,
 }
 
 impl Default for ExperimentConfig {
@@ -104,6 +109,7 @@ impl Default for ExperimentConfig {
             fre_rms_m: crate::tracker::PAPER_FRE_RMS_M,
             sim: SimSettings::default(),
             workers: std::thread::available_parallelism().map_or(2, |n| n.get()),
+            control_rate_hz: None,
         }
     }
 }
@@ -179,6 +185,24 @@ impl ExperimentConfig {
         }
         if self.workers == 0 {
             return bad("workers", 0.0, "must be >= 1");
+        }
+        if let Some(rate) = self.control_rate_hz {
+            let physics = self.sim.physics_rate_hz;
+            let ratio = physics / rate;
+            if !(rate.is_finite() && rate > 0.0 && rate <= physics) {
+                return bad(
+                    "control_rate_hz",
+                    rate,
+                    "must be > 0 and at most the physics rate (sim.physics_rate_hz)",
+                );
+            }
+            if (ratio - ratio.round()).abs() > 1e-9 * ratio {
+                return bad(
+                    "control_rate_hz",
+                    rate,
+                    "must divide the physics rate (sim.physics_rate_hz) a whole number of times",
+                );
+            }
         }
         self.sim.validate().map_err(|e| ExperimentError::Scene {
             path: PathBuf::from("<sim settings>"),
@@ -275,7 +299,8 @@ pub fn prepare_scene_from_file(
         path: path.to_owned(),
         source: Box::new(e),
     };
-    let truth = Scene::from_file(file.clone(), path).map_err(load_err)?;
+    let mut truth = Scene::from_file(file.clone(), path).map_err(load_err)?;
+    set_control_rate(&mut truth, config, path)?;
     if truth.anatomy.is_empty() {
         return Err(err("the experiment needs at least one anatomy mesh".into()));
     }
@@ -313,7 +338,8 @@ pub fn prepare_scene_from_file(
             t.translation.z / unit,
         ],
     });
-    let control = Scene::from_file(control_file, path).map_err(load_err)?;
+    let mut control = Scene::from_file(control_file, path).map_err(load_err)?;
+    set_control_rate(&mut control, config, path)?;
     Ok(ExperimentScene {
         name: truth.name.clone(),
         truth,
@@ -321,6 +347,25 @@ pub fn prepare_scene_from_file(
         registration,
         fiducials_ct,
     })
+}
+
+/// Gives `scene` the experiment's controller rate, when it sets one.
+fn set_control_rate(
+    scene: &mut Scene,
+    config: &ExperimentConfig,
+    path: &Path,
+) -> Result<(), ExperimentError> {
+    if let Some(rate) = config.control_rate_hz {
+        scene.controller.rate_hz = rate;
+        scene
+            .controller
+            .validate()
+            .map_err(|e| ExperimentError::Scene {
+                path: path.to_owned(),
+                message: format!("with control_rate_hz = {rate}: {e}"),
+            })?;
+    }
+    Ok(())
 }
 
 /// What identifies one trial.

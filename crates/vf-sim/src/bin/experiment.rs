@@ -4,12 +4,15 @@
 //!
 //! ```text
 //! cargo run --release -p vf-sim --bin experiment -- [--out DIR] [--subjects N]
-//!     [--trials N] [--seed S] [--workers N] [--scene FILE.toml]... [--quick]
+//!     [--trials N] [--seed S] [--workers N] [--rate-hz HZ] [--scene FILE.toml]...
+//!     [--quick]
 //! ```
 //!
 //! Without `--scene`, both bundled scenes run (`assets/scenes/nasal_phantom.toml` and
 //! `assets/scenes/trident.toml`; the second is skipped with a message when the TRIDENT
 //! data in `../shared/data/trident/` is absent). `--quick`: 3 subjects x 1 trial.
+//! `--rate-hz 100` runs the controller at the paper's 100 Hz instead of the scenes'
+//! rate (the physics stays at its own 1 kHz).
 //! The output directory (default `experiment_report/`) receives `report.md`,
 //! `trials.csv`, `profiles_<scene>.csv` and `fig5/6/7_<scene>.png`.
 
@@ -48,13 +51,21 @@ fn parse_args() -> Result<Args, String> {
             "--trials" => config.trials = num("--trials", it.next())? as u32,
             "--seed" => config.seed = num("--seed", it.next())?,
             "--workers" => config.workers = num("--workers", it.next())? as usize,
+            "--rate-hz" => {
+                let v = it.next().ok_or("--rate-hz needs a value")?;
+                let hz: f64 = v
+                    .parse()
+                    .map_err(|_| format!("--rate-hz: `{v}` is not a number"))?;
+                config.control_rate_hz = Some(hz);
+            }
             "--quick" => {
                 config.subjects = 3;
                 config.trials = 1;
             }
             "-h" | "--help" => {
                 return Err("usage: experiment [--out DIR] [--subjects N] [--trials N] \
-                            [--seed S] [--workers N] [--scene FILE.toml]... [--quick]"
+                            [--seed S] [--workers N] [--rate-hz HZ] [--scene FILE.toml]... \
+                            [--quick]"
                     .into());
             }
             other => return Err(format!("unknown argument `{other}` (try --help)")),

@@ -232,3 +232,77 @@ fn trials_are_bit_identical_to_the_runner_before_the_shared_control_loop() {
     let now: serde_json::Value = serde_json::from_str(&now).expect("json");
     assert_eq!(before, now, "the trials changed");
 }
+
+#[test]
+fn the_controller_runs_at_the_experiments_rate_with_the_physics_at_its_own() {
+    // The paper's 100 Hz: one controller step per 10 ms of simulated time, whatever the
+    // scene's own rate (1 kHz); the simulator still steps its physics at 1 kHz.
+    let cfg = ExperimentConfig {
+        control_rate_hz: Some(100.0),
+        time_limit_s: 2.0,
+        ..config()
+    };
+    cfg.validate().expect("100 Hz divides the 1 kHz physics");
+    let es = prepare_scene(&phantom(), &cfg, 3).expect("scene");
+    assert_eq!(es.control.controller.rate_hz, 100.0);
+    assert_eq!(es.truth.controller.rate_hz, 100.0);
+    let params = subject_params(&cfg, 4);
+    let spec = TrialSpec {
+        scene: 0,
+        subject: 4,
+        trial: 0,
+        mode: Mode::HandsOn,
+        seed: 5,
+    };
+    let mut steps = 0usize;
+    let rec = vf_sim::experiment::run_trial_observed(&es, &params, &spec, &cfg, &mut |_| {
+        steps += 1;
+    });
+    // A 2 s limit: the trial times out after exactly 2 s of control periods.
+    assert!(
+        matches!(rec.end, TrialEnd::TimedOut { .. }),
+        "{:?}",
+        rec.end
+    );
+    assert_eq!(steps, 200, "controller steps in 2 s at 100 Hz");
+    // Samples every 10 ms: one per control period.
+    assert_eq!(rec.profile.len(), 200);
+    // The same trial at 1 kHz steps ten times as often, with the same samples.
+    let fast = ExperimentConfig {
+        control_rate_hz: Some(1000.0),
+        ..cfg.clone()
+    };
+    let es_fast = prepare_scene(&phantom(), &fast, 3).expect("scene");
+    let mut fast_steps = 0usize;
+    let rec_fast =
+        vf_sim::experiment::run_trial_observed(&es_fast, &params, &spec, &fast, &mut |_| {
+            fast_steps += 1;
+        });
+    assert!(
+        matches!(rec_fast.end, TrialEnd::TimedOut { .. }),
+        "{:?}",
+        rec_fast.end
+    );
+    assert_eq!(fast_steps, 2000, "controller steps in 2 s at 1 kHz");
+    assert_eq!(rec_fast.profile.len(), 200);
+}
+
+#[test]
+fn a_control_rate_the_physics_cannot_step_is_refused() {
+    for (rate, why) in [
+        (300.0, "divide"),
+        (2000.0, "at most"),
+        (0.0, "> 0"),
+        (f64::NAN, "> 0"),
+    ] {
+        let cfg = ExperimentConfig {
+            control_rate_hz: Some(rate),
+            ..config()
+        };
+        let e = cfg.validate().expect_err("refused").to_string();
+        assert!(
+            e.contains("control_rate_hz") && e.contains(why),
+            "{rate}: {e}"
+        );
+    }
+}
