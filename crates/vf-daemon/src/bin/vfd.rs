@@ -804,15 +804,18 @@ fn print_summary(o: &RunOutcome, elapsed_s: f64) {
     let s = &o.summary;
     let t = &s.timing;
     println!("\nsummary after {elapsed_s:.1} s, {} cycles:", s.cycles);
-    println!(
-        "  path: {} (largest progress {:.1} %)",
-        if s.reached_end {
-            "the tip reached the end"
-        } else {
-            "the tip did not reach the end"
-        },
-        s.max_progress * 100.0
-    );
+    // Short of the end, the progress is rounded down (99.96 % must not print as the
+    // 100.0 % of a tip that reached it).
+    let (verdict, progress) = if s.reached_end {
+        (
+            "the tip reached the end",
+            format!("{:.1}", s.max_progress * 100.0),
+        )
+    } else {
+        let pct = (s.max_progress * 1e4).floor() / 100.0;
+        ("the tip did not reach the end", format!("{pct:.2}"))
+    };
+    println!("  path: {verdict} (largest progress {progress} %)");
     if s.moving_cycles > 0 {
         println!(
             "  tip error to the registered path while moving: mean {:.3} mm, max {:.3} mm",
