@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use vf_daemon::record::{CycleInput, EventKey, RecordStream, code_name, cycle_events};
+use vf_daemon::record::{CycleInput, EventKey, code_name, cycle_events};
 use vf_daemon::wire::{
     FixtureState, HoldCode, LimiterCode, ModeCode, OperatingStateCode, SafetyCode, SolverCode,
 };
@@ -241,7 +241,7 @@ pub(crate) fn read_recording<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bo
     let p = path.clone();
     let read = py.detach(move || -> Result<Read, String> {
         let rec = vf_daemon::replay::Recording::open(&p).map_err(|e| chain_text(&e))?;
-        let mut stream = RecordStream::open(&p).map_err(|e| chain_text(&e))?;
+        let mut stream = rec.cycles().map_err(|e| chain_text(&e))?;
         let (mut c, mut k, mut e) = (Cycles::default(), Constraints::default(), Events::default());
         let mut last: Option<EventKey> = None;
         while let Some(item) = stream.next_cycle() {

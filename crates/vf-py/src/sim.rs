@@ -30,7 +30,7 @@ use vf_sim::experiment::{
 use vf_sim::record::{Mode, TrialEnd, TrialRecord};
 
 use crate::convert::{array, typed_array};
-use crate::errors::{Kind, chain_text, load_error, raise, require_file};
+use crate::errors::{Kind, chain_text, load_error, raise};
 
 /// The experiment fields that can be overridden.
 const EXPERIMENT_KEYS: [&str; 4] = [
@@ -196,10 +196,7 @@ fn load_scene(
     config: &ExperimentConfig,
     ov: &Overrides,
 ) -> PyResult<ExperimentScene> {
-    require_file(path, "scene")?;
-    let text = std::fs::read_to_string(path).map_err(|e| load_error(Kind::Scene, &e, path))?;
-    let mut file: SceneFile = toml::from_str(&text)
-        .map_err(|e| raise(Kind::Scene, format!("scene {}: {e}", path.display())))?;
+    let mut file = SceneFile::read(path).map_err(|e| load_error(Kind::Scene, &e, path))?;
     if let Some(m) = ov.margin_m {
         let unit = file.unit.to_metres();
         for a in &mut file.anatomy {

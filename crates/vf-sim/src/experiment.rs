@@ -266,19 +266,9 @@ pub fn prepare_scene(
     config: &ExperimentConfig,
     seed: u64,
 ) -> Result<ExperimentScene, ExperimentError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::Load {
+    let file = SceneFile::read(path).map_err(|e| ExperimentError::Load {
         path: path.to_owned(),
-        source: Box::new(vf_core::scene::SceneLoadError::Io {
-            path: path.to_owned(),
-            source: e,
-        }),
-    })?;
-    let file: SceneFile = toml::from_str(&text).map_err(|e| ExperimentError::Load {
-        path: path.to_owned(),
-        source: Box::new(vf_core::scene::SceneLoadError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        }),
+        source: Box::new(e),
     })?;
     prepare_scene_from_file(file, path, config, seed)
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
 
-use super::{ControllerSettings, SettingsFieldError, pose_from_rpy};
+use super::{ControllerSettings, SceneLoadError, SettingsFieldError, pose_from_rpy};
 use crate::Pose;
 use crate::geometry::PairSearchSettings;
 use crate::path::PathTrackerSettings;
@@ -69,6 +69,25 @@ pub struct SceneFile {
     /// Controller settings.
     #[serde(default)]
     pub controller: ControllerEntry,
+}
+
+impl SceneFile {
+    /// Reads and parses a scene file (not yet validated: [`super::Scene::from_file`]
+    /// does that), for callers that edit it before building the scene.
+    ///
+    /// # Errors
+    /// [`SceneLoadError::Io`] when the file cannot be read (keeping the
+    /// `std::io::Error`), [`SceneLoadError::Parse`] when it is not a scene file.
+    pub fn read(path: &Path) -> Result<Self, SceneLoadError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SceneLoadError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| SceneLoadError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })
+    }
 }
 
 /// `[robot]`: which URDF, which chain, where to start.

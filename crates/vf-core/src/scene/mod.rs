@@ -507,15 +507,7 @@ impl Scene {
     /// Reads and validates a scene file and everything it names.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, SceneLoadError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| SceneLoadError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let file: SceneFile = toml::from_str(&text).map_err(|e| SceneLoadError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
-        Self::from_file(file, path)
+        Self::from_file(SceneFile::read(path)?, path)
     }
 
     /// Builds a scene from an already parsed file; `source` is the file's path (relative
