@@ -31,6 +31,7 @@ trials only (a trial that timed out or faulted is counted, not averaged).
 from __future__ import annotations
 
 import argparse
+import os
 import math
 import sys
 import time
@@ -44,6 +45,8 @@ from scipy import stats  # type: ignore[import-untyped]
 import vfixtures
 
 ROOT = Path(__file__).resolve().parents[1]
+# Bundled scene names resolve in this project, from any working directory.
+os.environ.setdefault("VF_ASSETS", str(ROOT / "assets"))
 DEFAULT_SCENES = ("nasal_phantom", "trident")
 MODES = vfixtures.MODES  # hands_on, teleop, freehand: the order of the paper's tables
 LABEL = {"hands_on": "Hands-on", "teleop": "Teleoperation", "freehand": "Freehand"}
@@ -58,17 +61,6 @@ BINS = 50
 
 
 # ----------------------------------------------------------------------------- scenes
-
-
-def resolve_scene(name: str) -> Path:
-    """A scene file: a path, or the name of a scene in the project's assets."""
-    p = Path(name)
-    if p.suffix == ".toml" or p.exists():
-        return p.resolve()
-    bundled = ROOT / "assets" / "scenes" / f"{name}.toml"
-    if bundled.is_file():
-        return bundled
-    return vfixtures.bundled_scene(name).resolve()
 
 
 def loadable(path: Path) -> Optional[str]:
@@ -486,7 +478,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     scenes: List[Path] = []
     for name in args.scene or DEFAULT_SCENES:
         try:
-            path = resolve_scene(name)
+            path = vfixtures.scene_file(name)
         except vfixtures.MissingFileError as e:
             print(f"skipping scene {name!r}: {e}", file=sys.stderr)
             continue

@@ -25,6 +25,7 @@ reached the end.
 from __future__ import annotations
 
 import argparse
+import os
 import math
 import sys
 import time
@@ -37,17 +38,8 @@ import numpy as np
 import vfixtures
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def resolve_scene(name: str) -> Path:
-    """A scene file: a path, or the name of a scene in the project's assets."""
-    p = Path(name)
-    if p.suffix == ".toml" or p.exists():
-        return p.resolve()
-    bundled = ROOT / "assets" / "scenes" / f"{name}.toml"
-    if bundled.is_file():
-        return bundled
-    return vfixtures.bundled_scene(name).resolve()
+# Bundled scene names resolve in this project, from any working directory.
+os.environ.setdefault("VF_ASSETS", str(ROOT / "assets"))
 
 
 class SpaceMouse:
@@ -135,7 +127,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--attach-timeout", type=float, default=5.0)
     args = ap.parse_args(argv)
 
-    scene = vfixtures.Scene.load(resolve_scene(args.scene))
+    scene = vfixtures.Scene.load(vfixtures.scene_file(args.scene))
     path = scene.path  # robot frame
     thumb = Thumb(path, args.lookahead_mm * 1e-3, args.speed, slowdown_m=3e-3, min_speed=0.15)
     mouse = SpaceMouse(args.rate_hz, args.deadband, 350, args.noise, args.seed)

@@ -25,6 +25,7 @@ the same absolute path (pass `--scene` with a path that exists everywhere).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -36,19 +37,10 @@ import pandas as pd
 import vfixtures
 
 ROOT = Path(__file__).resolve().parents[1]
+# Bundled scene names resolve in this project, from any working directory.
+os.environ.setdefault("VF_ASSETS", str(ROOT / "assets"))
 MODE_LABEL = {"hands_on": "hands-on", "teleop": "teleoperation", "freehand": "freehand"}
 MODE_STYLE = {"hands_on": "-", "teleop": "--", "freehand": ":"}
-
-
-def resolve_scene(name: str) -> Path:
-    """A scene file: a path, or the name of a scene in the project's assets."""
-    p = Path(name)
-    if p.suffix == ".toml" or p.exists():
-        return p.resolve()
-    bundled = ROOT / "assets" / "scenes" / f"{name}.toml"
-    if bundled.is_file():
-        return bundled
-    return vfixtures.bundled_scene(name).resolve()
 
 
 def floats(text: str) -> List[float]:
@@ -157,7 +149,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = ap.parse_args(argv)
 
     try:
-        scene = resolve_scene(args.scene)
+        scene = vfixtures.scene_file(args.scene)
         info = vfixtures.Scene.load(scene)  # fail (or skip) before starting workers
     except vfixtures.MissingFileError as e:
         print(f"sweep_ray: skipping scene {args.scene!r}: {e}", file=sys.stderr)

@@ -119,6 +119,7 @@ __all__ = [
     "register",
     "run_experiment",
     "run_trial",
+    "scene_file",
     "setting_names",
     "sweep",
 ]
@@ -146,3 +147,15 @@ def bundled_scene(name: str = "nasal_phantom") -> pathlib.Path:
         f"directory or its parents (set VF_ASSETS to the project's assets folder)",
         f"assets/scenes/{name}.toml",
     )
+
+
+def scene_file(name_or_path: "str | os.PathLike[str]") -> pathlib.Path:
+    """A scene file given as a path (returned resolved), or as the name of a bundled
+    scene (found as :func:`bundled_scene` finds it).
+
+    Raises MissingFileError when a name is not found.
+    """
+    p = pathlib.Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p.resolve()
+    return bundled_scene(str(name_or_path)).resolve()

@@ -71,26 +71,6 @@ SPECIAL_AXES = ("subject", "seed")
 #: Engines of :func:`sweep`.
 ENGINES = ("local", "ray")
 
-#: Columns of :attr:`SweepResult.cells` after the grid's axes.
-CELL_COLUMNS = (
-    "ok",
-    "error_type",
-    "error",
-    "trials",
-    "completed",
-    "timed_out",
-    "faulted",
-    "wall_time_s",
-    "mean_error_tracker_mm",
-    "mean_error_robot_mm",
-    "mean_execution_time_s",
-    "min_clearance_mm",
-    "max_penetration_mm",
-    "contacts",
-    "worker",
-    "traceback",
-)
-
 #: The summary columns of :attr:`SweepResult.cells` and :meth:`SweepResult.summary`.
 SUMMARY_COLUMNS = (
     "trials",
@@ -103,6 +83,19 @@ SUMMARY_COLUMNS = (
     "min_clearance_mm",
     "max_penetration_mm",
     "contacts",
+)
+
+#: Columns of :attr:`SweepResult.cells` after the grid's axes: the outcome, the trial
+#: counts, the wall time, the rest of the summary, where the cell ran.
+CELL_COLUMNS = (
+    "ok",
+    "error_type",
+    "error",
+    *SUMMARY_COLUMNS[:4],
+    "wall_time_s",
+    *SUMMARY_COLUMNS[4:],
+    "worker",
+    "traceback",
 )
 
 #: Trial columns whose names a grid axis would shadow: the axis's column in
